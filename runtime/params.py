@@ -1,0 +1,32 @@
+"""Tracker constants of the official E.T.Track configuration (REFERENCE.md)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+
+@dataclass(frozen=True)
+class TrackerParams:
+    """Hyper-parameters of the authors' tracker, with their official values.
+
+    ``window_influence`` is 0.225: the value the reference really uses (a 0 in
+    its parameter file is never read).
+    """
+
+    exemplar_size: int = 127
+    instance_size: int = 256
+    small_instance_size: int = 288
+    small_target_ratio: float = 0.004
+    stride: int = 16
+    context_amount: float = 0.5
+    penalty_k: float = 0.007
+    window_influence: float = 0.225
+    lr: float = 0.616
+    min_size: float = 10.0
+
+    def score_size(self, instance_size: int) -> int:
+        """Side of the score map for a search crop of ``instance_size``."""
+        return int(round(instance_size / self.stride))
+
+    def to_dict(self) -> dict:
+        return asdict(self)
