@@ -1,0 +1,95 @@
+"""Loading official E.T.Track checkpoints safely and strictly."""
+
+from __future__ import annotations
+
+import hashlib
+import pickle
+import zipfile
+from collections.abc import Mapping
+from pathlib import Path
+
+import torch
+
+from ettrack.runtime.errors import EttrackError
+
+from .ettrack import ETTrack
+
+
+class CheckpointError(EttrackError):
+    """The checkpoint is missing, unreadable or of another architecture."""
+
+
+def sha256_of(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _strip_prefix(state: Mapping[str, torch.Tensor], prefix: str = "module.") -> dict[str, torch.Tensor]:
+    """The authors' loader strips a leading ``module.`` (DataParallel) prefix."""
+    if state and all(k.startswith(prefix) for k in state):
+        return {k[len(prefix):]: v for k, v in state.items()}
+    return dict(state)
+
+
+def read_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
+    """Read either official format (dict with ``state_dict`` or a bare state dict) with weights_only=True."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint not found: {path}")
+    if path.stat().st_size == 0:
+        raise CheckpointError(f"checkpoint is empty: {path}")
+    try:
+        obj = torch.load(path, map_location="cpu", weights_only=True)
+    except (pickle.UnpicklingError, zipfile.BadZipFile, RuntimeError, EOFError, ValueError, OSError) as e:
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise CheckpointError(f"cannot read checkpoint {path}: {first}") from None
+    if isinstance(obj, Mapping) and "state_dict" in obj and isinstance(obj["state_dict"], Mapping):
+        obj = obj["state_dict"]
+    if not isinstance(obj, Mapping) or not all(isinstance(v, torch.Tensor) for v in obj.values()):
+        raise CheckpointError(f"{path} holds no state dict (expected a dict of tensors, or a dict with 'state_dict')")
+    return _strip_prefix(obj)
+
+
+def _summarise(keys: list[str], limit: int = 5) -> str:
+    shown = ", ".join(keys[:limit])
+    more = f", ... ({len(keys) - limit} more)" if len(keys) > limit else ""
+    return f"{len(keys)}: {shown}{more}"
+
+
+def check_architecture(model: torch.nn.Module, state: Mapping[str, torch.Tensor]) -> None:
+    """Raise CheckpointError naming the missing, unexpected and mis-shaped keys."""
+    expected = model.state_dict()
+    missing = [k for k in expected if k not in state]
+    unexpected = [k for k in state if k not in expected]
+    wrong_shape = [
+        f"{k} {tuple(state[k].shape)} vs {tuple(v.shape)}"
+        for k, v in expected.items()
+        if k in state and tuple(state[k].shape) != tuple(v.shape)
+    ]
+    if missing or unexpected or wrong_shape:
+        parts = ["checkpoint does not match the E.T.Track architecture"]
+        if missing:
+            parts.append(f"missing keys {_summarise(missing)}")
+        if unexpected:
+            parts.append(f"unexpected keys {_summarise(unexpected)}")
+        if wrong_shape:
+            parts.append(f"keys of the wrong shape {_summarise(wrong_shape)}")
+        raise CheckpointError("; ".join(parts))
+
+
+def load_model(path: str | Path) -> ETTrack:
+    """Load a checkpoint strictly into a CPU :class:`ETTrack` in eval mode."""
+    state = read_state_dict(path)
+    model = ETTrack()
+    check_architecture(model, state)
+    model.load_state_dict(state, strict=True)
+    return model.eval()
+
+
+def save_checkpoint(model: torch.nn.Module, path: str | Path, epoch: int = 0, **extra) -> None:
+    """Write ``model`` in the official file format: ``state_dict`` with ``module.`` prefixes."""
+    state = {f"module.{k}": v for k, v in model.state_dict().items()}
+    torch.save({"epoch": epoch, "state_dict": state, **extra}, path)
