@@ -1,0 +1,306 @@
+"""Export a checkpoint to ``template.onnx`` + ``search.onnx`` + ``manifest.json`` and verify them."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import logging
+import os
+import platform
+import sys
+import tempfile
+import time
+import uuid
+import warnings
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import torch
+from torch.export import Dim
+
+from ettrack.model import ETTrack, load_model, sha256_of
+from ettrack.runtime.errors import EttrackError
+from ettrack.runtime.manifest import EXPORT_ID_KEY, FORMAT_VERSION, GRAPH_ROLE_KEY, MANIFEST_NAME, file_sha256
+from ettrack.runtime.params import TrackerParams
+
+from .rewrite import MEAN_RGB, STD_RGB, SearchGraph, TemplateGraph
+
+OPSET = 18
+EXPORTER = "torch.onnx.export(dynamo=True)"
+PARITY_TOLERANCE = 1e-4
+TEMPLATE_FILE, SEARCH_FILE = "template.onnx", "search.onnx"
+TEMPLATE_IN, TEMPLATE_OUT = "template", "template_features"
+SEARCH_FEATURES_IN, SEARCH_IN = "template_features", "search"
+CLS_OUT, REG_OUT = "cls", "reg"
+
+
+class ExportError(EttrackError):
+    """Export could not be completed (unwritable folder, failed checks, parity over tolerance)."""
+
+
+@dataclass
+class ExportConfig:
+    checkpoint: Path
+    out_dir: Path
+    color: str = "bgr"
+    verify: bool = True
+    verify_batches: tuple[int, ...] = (1, 3)
+    tolerance: float = PARITY_TOLERANCE
+    params: TrackerParams = field(default_factory=TrackerParams)
+
+    @property
+    def search_sizes(self) -> tuple[int, ...]:
+        return (self.params.instance_size, self.params.small_instance_size)
+
+
+Progress = Callable[[str], None]
+
+
+def _stderr_progress(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+@contextlib.contextmanager
+def _step(progress: Progress, index: int, total: int, what: str) -> Iterator[None]:
+    progress(f"[{index}/{total}] {what} ...")
+    t0 = time.perf_counter()
+    yield
+    progress(f"[{index}/{total}] {what}: done in {time.perf_counter() - t0:.1f} s")
+
+
+@contextlib.contextmanager
+def _quiet() -> Iterator[None]:
+    """Silence the exporter's own chatter (warnings, [torch.onnx] lines); errors still propagate."""
+    loggers = [logging.getLogger(n) for n in ("torch.onnx", "torch.export", "torch._dynamo", "onnxscript")]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.ERROR)
+    try:
+        with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
+            warnings.simplefilter("ignore")
+            yield
+    finally:
+        for lg, lv in zip(loggers, levels):
+            lg.setLevel(lv)
+
+
+def _dims(value_info: onnx.ValueInfoProto) -> list[int | str]:
+    return [d.dim_param or d.dim_value for d in value_info.type.tensor_type.shape.dim]
+
+
+def _stamp(path: Path, export_id: str, role: str) -> None:
+    """Record the export id in the graph's metadata so a mixed template/search pair is caught."""
+    model = onnx.load(path)
+    del model.metadata_props[:]
+    for k, v in ((EXPORT_ID_KEY, export_id), (GRAPH_ROLE_KEY, role)):
+        entry = model.metadata_props.add()
+        entry.key, entry.value = k, v
+    model.producer_name = "ettrack"
+    onnx.save(model, path)
+
+
+def export_template(model: ETTrack, path: Path, color: str) -> None:
+    graph = TemplateGraph(model, color).eval()
+    example = torch.zeros(2, 127, 127, 3, dtype=torch.uint8)
+    n = Dim("N", min=1, max=4096)
+    with _quiet(), torch.no_grad():
+        torch.onnx.export(
+            graph, (example,), str(path), dynamo=True, opset_version=OPSET, external_data=False,
+            input_names=[TEMPLATE_IN], output_names=[TEMPLATE_OUT],
+            dynamic_shapes={"template": {0: n}}, verbose=False,
+        )
+
+
+def export_search(model: ETTrack, path: Path, color: str) -> None:
+    """One graph for every search size: the spatial side S is symbolic (256 and 288 both run)."""
+    graph = SearchGraph(model, color).eval()
+    features = torch.zeros(2, 96, 8, 8)
+    example = torch.zeros(2, 256, 256, 3, dtype=torch.uint8)
+    n, s = Dim("N", min=1, max=4096), Dim("S", min=64, max=1024)
+    with _quiet(), torch.no_grad():
+        torch.onnx.export(
+            graph, (features, example), str(path), dynamo=True, opset_version=OPSET, external_data=False,
+            input_names=[SEARCH_FEATURES_IN, SEARCH_IN], output_names=[CLS_OUT, REG_OUT],
+            dynamic_shapes={"template_features": {0: n}, "search": {0: n, 1: s, 2: s}}, verbose=False,
+        )
+
+
+def normalise_like_reference(pixels: np.ndarray, color: str) -> torch.Tensor:
+    """uint8 (N,H,W,3) -> float (N,3,H,W) exactly as the reference: RGB, /255, -mean, /std."""
+    x = torch.from_numpy(pixels).permute(0, 3, 1, 2).to(torch.float32)
+    if color == "bgr":
+        x = x.flip(1)
+    mean = torch.tensor(MEAN_RGB).view(1, 3, 1, 1)
+    std = torch.tensor(STD_RGB).view(1, 3, 1, 1)
+    return (x / 255.0 - mean) / std
+
+
+def verify_parity(
+    model: ETTrack, template_path: Path, search_path: Path, config: ExportConfig
+) -> dict[str, Any]:
+    """onnxruntime vs the faithful PyTorch model on seeded crops at every N and search size."""
+    opts = ort.SessionOptions()
+    opts.log_severity_level = 3
+    t_sess = ort.InferenceSession(str(template_path), opts, providers=["CPUExecutionProvider"])
+    s_sess = ort.InferenceSession(str(search_path), opts, providers=["CPUExecutionProvider"])
+    rng = np.random.default_rng(20230103)
+    figures: list[dict[str, Any]] = []
+    for n in config.verify_batches:
+        z = rng.integers(0, 256, (n, 127, 127, 3), dtype=np.uint8)
+        with torch.no_grad():
+            zf_ref = model.template(normalise_like_reference(z, config.color))
+        (zf,) = t_sess.run(None, {TEMPLATE_IN: z})
+        for size in config.search_sizes:
+            x = rng.integers(0, 256, (n, size, size, 3), dtype=np.uint8)
+            with torch.no_grad():
+                cls_ref, reg_ref = model.track(zf_ref, normalise_like_reference(x, config.color))
+            cls, reg = s_sess.run(None, {SEARCH_FEATURES_IN: zf, SEARCH_IN: x})
+            figures.append({
+                "batch": n,
+                "search_size": size,
+                "template_features_max_abs": float(np.abs(zf - zf_ref.numpy()).max()),
+                "cls_max_abs": float(np.abs(cls - cls_ref.numpy()).max()),
+                "reg_max_abs": float(np.abs(reg - reg_ref.numpy()).max()),
+            })
+    worst = max(max(f["template_features_max_abs"], f["cls_max_abs"], f["reg_max_abs"]) for f in figures)
+    return {"tolerance": config.tolerance, "max_abs": worst, "passed": worst <= config.tolerance, "cases": figures}
+
+
+def _tensor_specs(model: onnx.ModelProto, which: str, layouts: dict[str, str]) -> list[dict[str, Any]]:
+    items = model.graph.input if which == "inputs" else model.graph.output
+    out = []
+    for vi in items:
+        dtype = onnx.helper.tensor_dtype_to_np_dtype(vi.type.tensor_type.elem_type).name
+        out.append({"name": vi.name, "dtype": dtype, "shape": _dims(vi), "layout": layouts[vi.name]})
+    return out
+
+
+def build_manifest(
+    config: ExportConfig, export_id: str, template_path: Path, search_path: Path, parity: dict[str, Any] | None
+) -> dict[str, Any]:
+    layouts = {
+        TEMPLATE_IN: "NHWC", SEARCH_IN: "NHWC", TEMPLATE_OUT: "NCHW", SEARCH_FEATURES_IN: "NCHW",
+        CLS_OUT: "NCHW", REG_OUT: "NCHW",
+    }
+    graphs = {}
+    for role, path in (("template", template_path), ("search", search_path)):
+        m = onnx.load(path, load_external_data=False)
+        graphs[role] = {
+            "file": path.name,
+            "sha256": file_sha256(path),
+            "inputs": _tensor_specs(m, "inputs", layouts),
+            "outputs": _tensor_specs(m, "outputs", layouts),
+        }
+    p = config.params
+    return {
+        "format_version": FORMAT_VERSION,
+        "export_id": export_id,
+        "model": "E.T.Track (Exemplar Transformers, WACV 2023), official configuration",
+        "graphs": graphs,
+        "pixels": {
+            "dtype": "uint8",
+            "layout": "NHWC",
+            "color": config.color,
+            "normalisation": "inside the graphs: rgb = pixels in RGB order; x = (rgb / 255 - mean) / std",
+            "mean_rgb": list(MEAN_RGB),
+            "std_rgb": list(STD_RGB),
+        },
+        "outputs": {
+            "template_features": "backbone features of the template crop with neck BN_z applied; feed to search",
+            "cls": "raw classification logits (already x0.1); score = sigmoid(cls)",
+            "reg": "distances in search-crop pixels from each grid point to the left, top, right, bottom box sides",
+            "grid": "grid point (row i, column j) sits at ((j - floor(S/2)) * stride + search_size // 2, "
+                    "(i - floor(S/2)) * stride + search_size // 2) in the search crop",
+        },
+        "batch": "dimension N = number of targets, symbolic in both graphs",
+        "template_size": p.exemplar_size,
+        "search_sizes": list(config.search_sizes),
+        "score_sizes": {str(s): p.score_size(s) for s in config.search_sizes},
+        "search_size_rule": f"{p.small_instance_size} when w*h/(frame W*H) < {p.small_target_ratio} at init, "
+                            f"else {p.instance_size}; one graph serves both (symbolic spatial size S)",
+        "stride": p.stride,
+        "tracker": p.to_dict(),
+        "checkpoint": {"file": config.checkpoint.name, "sha256": sha256_of(config.checkpoint)},
+        "exporter": {"api": EXPORTER, "opset": OPSET},
+        "versions": {
+            "ettrack": _ettrack_version(),
+            "torch": torch.__version__,
+            "onnx": onnx.__version__,
+            "onnxruntime": ort.__version__,
+            "python": platform.python_version(),
+        },
+        "parity": parity if parity is not None else {"skipped": True},
+    }
+
+
+def _ettrack_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("ettrack")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def _prepare_out_dir(out_dir: Path) -> None:
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out_dir, prefix=".write-test-"):
+            pass
+    except OSError as e:
+        raise ExportError(f"cannot write to output folder {out_dir}: {e.strerror or e}") from None
+
+
+def run_export(config: ExportConfig, progress: Progress = _stderr_progress) -> dict[str, Any]:
+    """The whole ``ettrack-export`` job; returns the manifest it wrote.
+
+    Graphs are written to temporary names and moved into place only after they
+    pass every check, so a failed export never leaves a half-valid folder.
+    """
+    total = 6 if config.verify else 5
+    out_dir = config.out_dir
+    with _step(progress, 1, total, f"loading checkpoint {config.checkpoint}"):
+        _prepare_out_dir(out_dir)
+        model = load_model(config.checkpoint)
+    export_id = uuid.uuid4().hex
+    tmp_t, tmp_s = out_dir / f".{TEMPLATE_FILE}.tmp", out_dir / f".{SEARCH_FILE}.tmp"
+    try:
+        with _step(progress, 2, total, "exporting template graph"):
+            export_template(model, tmp_t, config.color)
+            _stamp(tmp_t, export_id, "template")
+        with _step(progress, 3, total, "exporting search graph (symbolic batch and search size)"):
+            export_search(model, tmp_s, config.color)
+            _stamp(tmp_s, export_id, "search")
+        with _step(progress, 4, total, "onnx.checker"):
+            for p in (tmp_t, tmp_s):
+                onnx.checker.check_model(onnx.load(p), full_check=True)
+        parity = None
+        if config.verify:
+            with _step(progress, 5, total, "verifying onnxruntime against PyTorch (N=%s, sizes %s)" % (
+                    ",".join(map(str, config.verify_batches)), ",".join(map(str, config.search_sizes)))):
+                parity = verify_parity(model, tmp_t, tmp_s, config)
+            progress(f"      max abs difference {parity['max_abs']:.3g} (tolerance {config.tolerance:g})")
+            if not parity["passed"]:
+                worst = ", ".join(
+                    f"N={c['batch']} S={c['search_size']}: features {c['template_features_max_abs']:.3g}, "
+                    f"cls {c['cls_max_abs']:.3g}, reg {c['reg_max_abs']:.3g}" for c in parity["cases"]
+                )
+                raise ExportError(
+                    f"onnxruntime disagrees with PyTorch by {parity['max_abs']:.3g} > {config.tolerance:g} ({worst})"
+                )
+        with _step(progress, total, total, f"writing {out_dir / MANIFEST_NAME}"):
+            t_path, s_path = out_dir / TEMPLATE_FILE, out_dir / SEARCH_FILE
+            os.replace(tmp_t, t_path)
+            os.replace(tmp_s, s_path)
+            manifest = build_manifest(config, export_id, t_path, s_path, parity)
+            (out_dir / MANIFEST_NAME).write_text(json.dumps(manifest, indent=2) + "\n")
+    finally:
+        for p in (tmp_t, tmp_s):
+            p.unlink(missing_ok=True)
+    return manifest

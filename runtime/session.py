@@ -1,0 +1,100 @@
+"""onnxruntime sessions for the template and search graphs, checked against the manifest."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+
+from .errors import ModelFileError
+from .manifest import EXPORT_ID_KEY, GraphSpec, Manifest, load_manifest
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    """onnxruntime settings.
+
+    ``threads=None`` lets onnxruntime pick (one per physical core).
+    ``spinning`` keeps worker threads busy-waiting between runs: it lowers
+    latency a little at the cost of burning CPU while the tracker waits for
+    frames, so it is off by default (see bench/ for the measurement).
+    """
+
+    threads: int | None = None
+    spinning: bool = False
+    optimization: str = "all"
+
+    def options(self) -> ort.SessionOptions:
+        so = ort.SessionOptions()
+        so.log_severity_level = 3
+        levels = {
+            "all": ort.GraphOptimizationLevel.ORT_ENABLE_ALL,
+            "extended": ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED,
+            "basic": ort.GraphOptimizationLevel.ORT_ENABLE_BASIC,
+            "none": ort.GraphOptimizationLevel.ORT_DISABLE_ALL,
+        }
+        so.graph_optimization_level = levels[self.optimization]
+        if self.threads is not None:
+            if self.threads < 1:
+                raise ValueError(f"threads must be >= 1, got {self.threads}")
+            so.intra_op_num_threads = self.threads
+        so.inter_op_num_threads = 1
+        so.add_session_config_entry("session.intra_op.allow_spinning", "1" if self.spinning else "0")
+        return so
+
+
+def _open(path: Path, spec: GraphSpec, role: str, options: ort.SessionOptions, export_id: str) -> ort.InferenceSession:
+    try:
+        sess = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    except Exception as e:  # onnxruntime raises its own exception types for corrupt files
+        first = str(e).strip().splitlines()[0][:300] if str(e).strip() else type(e).__name__
+        raise ModelFileError(f"cannot load {role} graph {path}: {first}") from None
+    found_id = sess.get_modelmeta().custom_metadata_map.get(EXPORT_ID_KEY)
+    if found_id != export_id:
+        raise ModelFileError(
+            f"{role} graph {path} belongs to export {found_id!r}, the manifest to {export_id!r}: "
+            "template and search graphs must come from the same ettrack-export run"
+        )
+    got_in = [i.name for i in sess.get_inputs()]
+    got_out = [o.name for o in sess.get_outputs()]
+    want_in = [t.name for t in spec.inputs]
+    want_out = [t.name for t in spec.outputs]
+    if got_in != want_in or got_out != want_out:
+        raise ModelFileError(
+            f"{role} graph {path} does not match the manifest: inputs {got_in} vs {want_in}, outputs {got_out} vs {want_out}"
+        )
+    return sess
+
+
+@dataclass
+class GraphPair:
+    """The template and search sessions of one export, plus its manifest."""
+
+    manifest: Manifest
+    template: ort.InferenceSession
+    search: ort.InferenceSession
+
+    @classmethod
+    def load(cls, onnx_dir: str | os.PathLike, config: SessionConfig | None = None) -> "GraphPair":
+        onnx_dir = Path(onnx_dir)
+        manifest = load_manifest(onnx_dir)
+        options = (config or SessionConfig()).options()
+        t = _open(onnx_dir / manifest.template.file, manifest.template, "template", options, manifest.export_id)
+        s = _open(onnx_dir / manifest.search.file, manifest.search, "search", options, manifest.export_id)
+        return cls(manifest, t, s)
+
+    def template_features(self, crops: np.ndarray) -> np.ndarray:
+        """(N,127,127,3) uint8 crops -> (N,96,8,8) float32 features."""
+        spec = self.manifest.template
+        (out,) = self.template.run([spec.outputs[0].name], {spec.inputs[0].name: crops})
+        return out
+
+    def search_maps(self, features: np.ndarray, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Features (N,96,8,8) + (N,S,S,3) uint8 crops -> cls (N,1,s,s), reg (N,4,s,s)."""
+        spec = self.manifest.search
+        names = [o.name for o in spec.outputs]
+        cls_, reg = self.search.run(names, {spec.inputs[0].name: features, spec.inputs[1].name: crops})
+        return cls_, reg
