@@ -1,0 +1,166 @@
+"""The E.T.Track tracker on onnxruntime: ``Tracker`` (one target) and ``MultiTracker`` (K targets).
+
+Modelled on OpenCV's ``TrackerNano``: two graphs, ``init(frame, box)`` then
+``update(frame)`` per frame. All targets of a :class:`MultiTracker` share one
+batched template call at init and one batched search call per frame and per
+search size (targets smaller than 0.4% of the frame use the 288 crop).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from . import track_math as tm
+from .boxes import validate_box
+from .crop import channel_means, crop_batch
+from .errors import InputError
+from .session import GraphPair, SessionConfig
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    """One target's outcome for one frame: box (x, y, w, h) in pixels and confidence in [0, 1]."""
+
+    box: tuple[float, float, float, float]
+    score: float
+
+
+def prepare_frame(frame: np.ndarray) -> np.ndarray:
+    """Validate a frame and bring it to HxWx3 uint8 (grayscale and 4-channel frames are converted)."""
+    if not isinstance(frame, np.ndarray):
+        raise InputError(f"a frame must be a numpy array, got {type(frame).__name__}")
+    if frame.dtype != np.uint8:
+        raise InputError(f"frames must be uint8 images, got dtype {frame.dtype}")
+    if frame.ndim == 3 and frame.shape[2] == 1:
+        frame = frame[:, :, 0]
+    if frame.ndim == 2:
+        return cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR)
+    if frame.ndim == 3 and frame.shape[2] == 4:
+        return np.ascontiguousarray(frame[:, :, :3])
+    if frame.ndim != 3 or frame.shape[2] != 3:
+        raise InputError(f"a frame must be HxW, HxWx1, HxWx3 or HxWx4, got shape {frame.shape}")
+    if frame.shape[0] == 0 or frame.shape[1] == 0:
+        raise InputError(f"empty frame of shape {frame.shape}")
+    return frame
+
+
+class MultiTracker:
+    """K targets tracked together: one batched template call at init, one search call per frame and size."""
+
+    def __init__(
+        self,
+        onnx_dir: str | os.PathLike,
+        threads: int | None = None,
+        color: str = "bgr",
+        session: SessionConfig | None = None,
+    ) -> None:
+        if color not in ("bgr", "rgb"):
+            raise ValueError(f"color must be 'bgr' or 'rgb', got {color!r}")
+        config = session or SessionConfig(threads=threads)
+        self.graphs = GraphPair.load(onnx_dir, config)
+        self.manifest = self.graphs.manifest
+        self.params = self.manifest.params
+        self.color = color
+        # Crops are taken in the frame's channel order and flipped only if the graph wants the other one.
+        self._flip = color != self.manifest.color
+        self._center = np.zeros((0, 2))
+        self._size = np.zeros((0, 2))
+        self._instance = np.zeros(0, dtype=np.int64)
+        self._features = np.zeros((0, 96, 8, 8), np.float32)
+        self._pad: np.ndarray | None = None
+        self._frame_wh: tuple[int, int] | None = None
+        self._geometry: dict[int, tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]] = {}
+
+    @property
+    def num_targets(self) -> int:
+        return int(self._center.shape[0])
+
+    def _to_graph_order(self, crops: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(crops[..., ::-1]) if self._flip else crops
+
+    def _window_and_grid(self, instance: int) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+        if instance not in self._geometry:
+            s = self.params.score_size(instance)
+            self._geometry[instance] = (tm.hann_window(s), tm.score_grid(s, instance, self.params.stride))
+        return self._geometry[instance]
+
+    def init(self, frame: np.ndarray, boxes: Sequence[Sequence[float]]) -> None:
+        """Start tracking ``boxes`` (x, y, w, h each) on ``frame``; replaces any earlier targets."""
+        frame = prepare_frame(frame)
+        h, w = frame.shape[:2]
+        if len(boxes) == 0:
+            raise InputError("at least one box is needed to start tracking")
+        checked = np.array([validate_box(tuple(float(v) for v in b), w, h) for b in boxes], dtype=np.float64)
+        center, size = tm.box_to_center_size(checked)
+        p = self.params
+        self._instance = np.array(
+            [p.small_instance_size if tm.is_small_target(bw, bh, w, h, p.small_target_ratio) else p.instance_size
+             for bw, bh in size],
+            dtype=np.int64,
+        )
+        self._pad = channel_means(frame)
+        sides = tm.template_side(size, p.context_amount)
+        crops = crop_batch(frame, center, sides, p.exemplar_size, self._pad)
+        self._features = self.graphs.template_features(self._to_graph_order(crops))
+        self._center, self._size, self._frame_wh = center, size, (w, h)
+
+    def update(self, frame: np.ndarray) -> list[TrackResult]:
+        """Track every target into ``frame``; returns one :class:`TrackResult` per target, in init order."""
+        if self._pad is None:
+            raise RuntimeError("call init() before update()")
+        frame = prepare_frame(frame)
+        h, w = frame.shape[:2]
+        p = self.params
+        scores = np.zeros(self.num_targets)
+        for instance in np.unique(self._instance):
+            idx = np.flatnonzero(self._instance == instance)
+            instance = int(instance)
+            scale, sides = tm.search_geometry(self._size[idx], p, instance)
+            crops = crop_batch(frame, self._center[idx], sides, instance, self._pad)
+            cls_, reg = self.graphs.search_maps(self._features[idx], self._to_graph_order(crops))
+            window, grid = self._window_and_grid(instance)
+            step = tm.track_step(cls_, reg, self._center[idx], self._size[idx], scale, window, grid,
+                                 instance, (w, h), p)
+            self._center[idx], self._size[idx], scores[idx] = step.center, step.size, step.score
+        boxes = tm.report_box(self._center, self._size)
+        return [TrackResult(tuple(float(v) for v in b), float(s)) for b, s in zip(boxes, scores)]
+
+    @property
+    def instance_sizes(self) -> list[int]:
+        """Search crop side chosen at init for each target (256, or 288 for small targets)."""
+        return [int(i) for i in self._instance]
+
+
+class Tracker:
+    """Single-target E.T.Track: ``init(frame, box)``, then ``update(frame) -> TrackResult``.
+
+    Frames are HxWx3 uint8 BGR (OpenCV's convention) unless ``color="rgb"``.
+    """
+
+    def __init__(
+        self,
+        onnx_dir: str | os.PathLike,
+        threads: int | None = None,
+        color: str = "bgr",
+        session: SessionConfig | None = None,
+    ) -> None:
+        self._multi = MultiTracker(onnx_dir, threads=threads, color=color, session=session)
+
+    @property
+    def manifest(self):
+        return self._multi.manifest
+
+    @property
+    def instance_size(self) -> int:
+        return self._multi.instance_sizes[0]
+
+    def init(self, frame: np.ndarray, box: Sequence[float]) -> None:
+        self._multi.init(frame, [box])
+
+    def update(self, frame: np.ndarray) -> TrackResult:
+        return self._multi.update(frame)[0]

@@ -1,0 +1,49 @@
+"""Shared fixtures: paths into ../shared (tests skip cleanly without it) and one export per session."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared"
+FIXTURES = SHARED / "fixtures"
+REF_CKPT = FIXTURES / "ref_ckpt.pth"
+DEV_ORBIT = FIXTURES / "seq_dev_orbit"
+REF_TRACKS = FIXTURES / "ref_tracks_dev_orbit.json"
+VOT_BAG = SHARED / "data" / "vot_bag"
+OTB_CROSSING = SHARED / "data" / "otb_crossing"
+
+
+def need(path: Path) -> Path:
+    if not path.exists():
+        pytest.skip(f"{path} not available (../shared is absent)")
+    return path
+
+
+@pytest.fixture(scope="session")
+def ref_ckpt() -> Path:
+    return need(REF_CKPT)
+
+
+@pytest.fixture(scope="session")
+def ref_export(tmp_path_factory: pytest.TempPathFactory, ref_ckpt: Path) -> Path:
+    """template.onnx + search.onnx + manifest.json exported (and verified) from the fixture checkpoint."""
+    pytest.importorskip("torch")
+    from ettrack.export.exporter import ExportConfig, run_export
+
+    out = tmp_path_factory.mktemp("ref_export")
+    run_export(ExportConfig(checkpoint=ref_ckpt, out_dir=out), progress=lambda _m: None)
+    return out
+
+
+@pytest.fixture(scope="session")
+def ref_tracks() -> dict:
+    return json.loads(need(REF_TRACKS).read_text())["dev_orbit"]
+
+
+@pytest.fixture(scope="session")
+def dev_orbit() -> Path:
+    return need(DEV_ORBIT)
