@@ -47,7 +47,8 @@ class Summary:
     """Running totals for the closing line."""
 
     def __init__(self) -> None:
-        self.frames = 0
+        self.frames = 0  # frames tracked (the first frame only initialises)
+        self.frames_done = 0  # frames whose results were written, the first included
         self.track_seconds = 0.0
         self.scores: list[float] = []
 
@@ -75,10 +76,13 @@ def run_tracking(
     threads: int | None,
     max_frames: int | None,
     progress: bool,
-) -> tuple[Summary, int]:
-    """Track through ``source``; every output line is written (and flushed) as its frame is done."""
+    summary: Summary,
+) -> None:
+    """Track through ``source``; every output line is written (and flushed) as its frame is done.
+
+    ``summary`` is updated in place frame by frame, so it stays right when Ctrl-C cuts the run short.
+    """
     tracker = MultiTracker(onnx_dir, threads=threads)
-    summary = Summary()
     scores: list[float] | None
     with contextlib.ExitStack() as stack:
         boxes_out = stack.enter_context(BoxWriter(output, len(boxes))) if output else None
@@ -90,7 +94,6 @@ def run_tracking(
         bar = stack.enter_context(
             tqdm(total=total, unit="frame", disable=not progress, dynamic_ncols=True, file=sys.stderr)
         )
-        frames_done = 0
         for index, frame in source:
             if max_frames is not None and index >= max_frames:
                 break
@@ -110,11 +113,18 @@ def run_tracking(
                 json_out.write(index, current, scores, elapsed * 1000.0)
             if video_out is not None:
                 video_out.write(draw_boxes(frame, current, None if index == 0 else scores))
-            frames_done += 1
+            summary.frames_done += 1
             bar.update(1)
             if summary.frames:
                 bar.set_postfix(fps=f"{summary.fps:.1f}", refresh=False)
-    return summary, frames_done
+
+
+def _silence_opencv() -> None:
+    """Keep OpenCV's own log lines (e.g. "[ WARN] can't open camera") off stderr; our messages say it."""
+    utils_logging = getattr(getattr(cv2, "utils", None), "logging", None)
+    setter = getattr(utils_logging, "setLogLevel", None) or getattr(cv2, "setLogLevel", None)
+    if setter is not None:
+        setter(0)  # LOG_LEVEL_SILENT (OpenCV 4.x had cv2.setLogLevel; 5.x only cv2.utils.logging)
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
@@ -137,17 +147,16 @@ def main(onnx_dir: Path, input_spec: str, bboxes: tuple[str, ...], init_file: Pa
          output: Path | None, json_path: Path | None, output_video: Path | None,
          threads: int | None, max_frames: int | None, no_progress: bool) -> None:
     """Track the object(s) in INPUT: a video file, an image folder (or an OTB sequence folder), or a camera index."""
-    cv2.setLogLevel(0) if hasattr(cv2, "setLogLevel") else None
+    _silence_opencv()
     summary = Summary()
-    frames_done = 0
     source: FrameSource | None = None
     code = 0
     try:
+        source = open_source(input_spec)  # first, so a bad INPUT is reported as such
         boxes = initial_boxes(input_spec, bboxes, init_file)
-        source = open_source(input_spec)
         boxes = [validate_box(b, *source.frame_size) for b in boxes]
-        summary, frames_done = run_tracking(onnx_dir, source, boxes, output, json_path, output_video,
-                                            threads, max_frames, not no_progress)
+        run_tracking(onnx_dir, source, boxes, output, json_path, output_video,
+                     threads, max_frames, not no_progress, summary)
     except EttrackError as e:
         click.echo(f"ettrack-track: error: {e}", err=True)
         sys.exit(e.exit_code)
@@ -161,7 +170,7 @@ def main(onnx_dir: Path, input_spec: str, bboxes: tuple[str, ...], init_file: Pa
         click.echo(f"ettrack-track: warning: {source.stopped_early}; the results so far are written", err=True)
         code = code or EXIT_STOPPED_EARLY
     written = [str(p) for p in (output, json_path, output_video) if p]
-    click.echo(summary.line(frames_done) + (f"; wrote {', '.join(written)}" if written else ""))
+    click.echo(summary.line(summary.frames_done) + (f"; wrote {', '.join(written)}" if written else ""))
     sys.exit(code)
 
 

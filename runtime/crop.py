@@ -2,9 +2,9 @@
 
 The reference (``get_subwindow_tracking``) pads the *whole* frame with the
 first frame's channel means and then slices the window out. Here only the
-part of the window that lies inside the frame is copied into a patch that was
-pre-filled with the padding colour, which gives byte-identical results without
-touching the rest of the frame (see REFERENCE.md, "Crop").
+part of the window that lies inside the frame is padded (``cv2.copyMakeBorder``),
+which gives byte-identical results without touching the rest of the frame
+(see REFERENCE.md, "Crop").
 
 Pure numpy/OpenCV; no state.
 """
@@ -23,11 +23,18 @@ def channel_means(frame: np.ndarray) -> np.ndarray:
     """Per-channel mean of an HxWxC frame, float64 of shape (C,).
 
     The reference's ``np.mean(im, axis=(0, 1))``: the tracker pads every crop
-    of a sequence with the first frame's means.
+    of a sequence with the first frame's means. For uint8 frames the channel
+    sums are integers below 2**53, hence exact in float64 in any summation
+    order, so the exact sum over the pixel count is bit-identical to
+    ``np.mean``; OpenCV's sum is used for that because it is much faster.
     """
     frame = np.asarray(frame)
     if frame.ndim != 3 or frame.shape[0] == 0 or frame.shape[1] == 0:
         raise ValueError(f"expected a non-empty HxWxC frame, got shape {frame.shape}")
+    ch = frame.shape[2]
+    if frame.dtype == np.uint8 and 1 <= ch <= 4:
+        sums = np.array(cv2.sumElems(frame)[:ch], dtype=np.float64)
+        return sums / (frame.shape[0] * frame.shape[1])
     return np.mean(frame, axis=(0, 1), dtype=np.float64)
 
 
@@ -97,11 +104,20 @@ def crop_patch(
     y0, y1 = max(ymin, 0), min(ymax, h)
     if x0 == xmin and y0 == ymin and x1 == xmax and y1 == ymax:
         src = frame[y0:y1, x0:x1]  # fully inside: no padding, no copy needed
+    elif x0 >= x1 or y0 >= y1:
+        # fully outside: all padding, and resizing a constant image changes nothing
+        return np.tile(pad, (out_size, out_size, 1))
+    elif ch <= 4:
+        # pad only the in-frame part; the pad colour is already integral, so cv2's
+        # saturating cast of the border value leaves it unchanged
+        src = cv2.copyMakeBorder(
+            frame[y0:y1, x0:x1], y0 - ymin, ymax - y1, x0 - xmin, xmax - x1,
+            cv2.BORDER_CONSTANT, value=tuple(int(v) for v in pad),
+        ).reshape(sz, sz, ch)
     else:
         src = np.empty((sz, sz, ch), dtype=np.uint8)
         src[:] = pad
-        if x0 < x1 and y0 < y1:
-            src[y0 - ymin : y1 - ymin, x0 - xmin : x1 - xmin] = frame[y0:y1, x0:x1]
+        src[y0 - ymin : y1 - ymin, x0 - xmin : x1 - xmin] = frame[y0:y1, x0:x1]
 
     if sz == out_size:
         return np.array(src, copy=True, order="C")

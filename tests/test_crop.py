@@ -173,6 +173,27 @@ def test_channel_means():
     assert channel_means(big).dtype == np.float64
 
 
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 60), st.integers(1, 60), st.sampled_from([1, 3, 4, 5]), st.integers(0, 2**32 - 1))
+def test_channel_means_bit_identical_to_np_mean(h, w, ch, seed):
+    frame = np.random.default_rng(seed).integers(0, 256, (h, w, ch), dtype=np.uint8)
+    np.testing.assert_array_equal(channel_means(frame), np.mean(frame, axis=(0, 1)))
+    view = frame[::-1, :, ::-1]
+    np.testing.assert_array_equal(channel_means(view), np.mean(frame, axis=(0, 1))[::-1])
+
+
+@pytest.mark.parametrize("ch", [1, 4, 5])
+def test_other_channel_counts(ch):
+    rng = np.random.default_rng(ch)
+    frame = rng.integers(0, 256, (13, 17, ch), dtype=np.uint8)
+    pad = rng.uniform(0, 255, ch)
+    for center, side, out in [((8.0, 6.0), 5, 9), ((0.5, 12.5), 11, 11), ((-40.0, 3.0), 4, 6), ((9.0, 7.0), 30, 8)]:
+        got = crop_patch(frame, center, side, out, pad)
+        assert got.shape == (out, out, ch)
+        want = naive_subwindow(frame, np.array(center), out, side, pad)
+        np.testing.assert_array_equal(got, want.reshape(out, out, ch))
+
+
 def test_crop_batch_stacks_single_crops():
     frame = np.random.default_rng(4).integers(0, 256, (40, 50, 3), dtype=np.uint8)
     pad = channel_means(frame)

@@ -1,0 +1,221 @@
+"""The export: rewrite equivalence, the two ONNX graphs, the manifest, self-verification, bad input."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+onnx = pytest.importorskip("onnx")
+import onnxruntime as ort  # noqa: E402
+from click.testing import CliRunner  # noqa: E402
+
+from ettrack.export.cli import main as export_main  # noqa: E402
+from ettrack.export.exporter import (  # noqa: E402
+    ExportConfig,
+    ExportError,
+    normalise_like_reference,
+    run_export,
+)
+from ettrack.export.rewrite import BatchedExemplarTransformer, SearchGraph, TemplateGraph  # noqa: E402
+from ettrack.model import load_model  # noqa: E402
+from ettrack.model.exemplar_transformer import ExemplarTransformer  # noqa: E402
+
+ONNX_TOL = 1e-4  # the export's own verification bound
+REWRITE_TOL = 1e-5
+
+
+@pytest.fixture(scope="module")
+def model(ref_ckpt):
+    return load_model(ref_ckpt)
+
+
+@pytest.mark.parametrize("n", [1, 3])
+def test_batched_exemplar_layer_equals_faithful(model, n):
+    torch.manual_seed(n)
+    for layer in model.cls_layers() + model.reg_layers():
+        if not isinstance(layer, ExemplarTransformer):
+            continue
+        x = torch.randn(n, layer.channels, 16, 16)
+        with torch.no_grad():
+            ref, got = layer(x), BatchedExemplarTransformer(layer)(x)
+        assert np.abs((ref - got).numpy()).max() <= REWRITE_TOL
+
+
+@pytest.mark.parametrize("color", ["bgr", "rgb"])
+def test_rewritten_graphs_equal_model_on_pixels(model, color):
+    rng = np.random.default_rng(1)
+    z = rng.integers(0, 256, (2, 127, 127, 3), dtype=np.uint8)
+    x = rng.integers(0, 256, (2, 288, 288, 3), dtype=np.uint8)
+    with torch.no_grad():
+        feats = TemplateGraph(model, color)(torch.from_numpy(z))
+        ref_feats = model.template(normalise_like_reference(z, color))
+        cls, reg = SearchGraph(model, color)(feats, torch.from_numpy(x))
+        ref_cls, ref_reg = model.track(ref_feats, normalise_like_reference(x, color))
+    assert np.abs((feats - ref_feats).numpy()).max() <= REWRITE_TOL
+    assert np.abs((cls - ref_cls).numpy()).max() <= REWRITE_TOL
+    assert np.abs((reg - ref_reg).numpy()).max() <= REWRITE_TOL
+
+
+def _dims(vi):
+    return [d.dim_param or d.dim_value for d in vi.type.tensor_type.shape.dim]
+
+
+def test_graphs_have_symbolic_batch_and_search_size(ref_export):
+    t = onnx.load(ref_export / "template.onnx")
+    s = onnx.load(ref_export / "search.onnx")
+    assert [_dims(i) for i in t.graph.input] == [["N", 127, 127, 3]]
+    assert _dims(t.graph.output[0]) == ["N", 96, 8, 8]
+    assert [_dims(i) for i in s.graph.input] == [["N", 96, 8, 8], ["N", "S", "S", 3]]
+    assert t.graph.input[0].type.tensor_type.elem_type == onnx.TensorProto.UINT8
+    assert s.graph.input[1].type.tensor_type.elem_type == onnx.TensorProto.UINT8
+    for out in s.graph.output:
+        assert _dims(out)[0] == "N" and isinstance(_dims(out)[2], str)
+
+
+def test_no_conv_group_depends_on_batch(ref_export):
+    """Every Conv group is a channel count of the model, never a batch-folded N*C."""
+    s = onnx.load(ref_export / "search.onnx")
+    groups = set()
+    for node in s.graph.node:
+        if node.op_type == "Conv":
+            groups.update(a.i for a in node.attribute if a.name == "group")
+    channel_counts = {1, 16, 64, 96, 128, 144, 160, 192, 240, 256, 320, 384, 480, 576}
+    assert groups and groups <= channel_counts
+
+
+@pytest.fixture(scope="module")
+def sessions(ref_export):
+    opts = ort.SessionOptions()
+    opts.log_severity_level = 3
+    return (
+        ort.InferenceSession(str(ref_export / "template.onnx"), opts, providers=["CPUExecutionProvider"]),
+        ort.InferenceSession(str(ref_export / "search.onnx"), opts, providers=["CPUExecutionProvider"]),
+    )
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 5])
+@pytest.mark.parametrize("size", [256, 288])
+def test_onnx_matches_pytorch(model, sessions, n, size):
+    rng = np.random.default_rng(n * 1000 + size)
+    z = rng.integers(0, 256, (n, 127, 127, 3), dtype=np.uint8)
+    x = rng.integers(0, 256, (n, size, size, 3), dtype=np.uint8)
+    with torch.no_grad():
+        ref_feats = model.template(normalise_like_reference(z, "bgr"))
+        ref_cls, ref_reg = model.track(ref_feats, normalise_like_reference(x, "bgr"))
+    t_sess, s_sess = sessions
+    (feats,) = t_sess.run(None, {"template": z})
+    cls, reg = s_sess.run(None, {"template_features": feats, "search": x})
+    score = size // 16
+    assert cls.shape == (n, 1, score, score) and reg.shape == (n, 4, score, score)
+    assert np.abs(feats - ref_feats.numpy()).max() <= ONNX_TOL
+    assert np.abs(cls - ref_cls.numpy()).max() <= ONNX_TOL
+    assert np.abs(reg - ref_reg.numpy()).max() <= ONNX_TOL
+
+
+def test_manifest_describes_the_export(ref_export, ref_ckpt):
+    from ettrack.model import sha256_of
+    from ettrack.runtime.manifest import file_sha256, load_manifest
+
+    raw = json.loads((ref_export / "manifest.json").read_text())
+    m = load_manifest(ref_export)
+    assert raw["format_version"] == 1
+    assert raw["checkpoint"]["sha256"] == sha256_of(ref_ckpt)
+    assert raw["pixels"]["color"] == "bgr" and raw["pixels"]["dtype"] == "uint8" and raw["pixels"]["layout"] == "NHWC"
+    assert raw["pixels"]["mean_rgb"] == [0.485, 0.456, 0.406] and raw["pixels"]["std_rgb"] == [0.229, 0.224, 0.225]
+    assert raw["search_sizes"] == [256, 288] and raw["score_sizes"] == {"256": 16, "288": 18}
+    assert raw["template_size"] == 127 and raw["stride"] == 16
+    assert raw["tracker"]["window_influence"] == 0.225 and raw["tracker"]["penalty_k"] == 0.007
+    assert raw["tracker"]["lr"] == 0.616 and raw["tracker"]["context_amount"] == 0.5
+    assert set(raw["versions"]) >= {"torch", "onnx", "onnxruntime"}
+    assert raw["exporter"] == {"api": "torch.onnx.export(dynamo=True)", "opset": 18}
+    assert raw["parity"]["passed"] and raw["parity"]["max_abs"] <= ONNX_TOL
+    assert {(c["batch"], c["search_size"]) for c in raw["parity"]["cases"]} == {(1, 256), (1, 288), (3, 256), (3, 288)}
+    for role in ("template", "search"):
+        assert raw["graphs"][role]["sha256"] == file_sha256(ref_export / raw["graphs"][role]["file"])
+    assert [t.name for t in m.search.inputs] == ["template_features", "search"]
+    assert [t.name for t in m.search.outputs] == ["cls", "reg"]
+    assert m.search.inputs[1].shape == ("N", "S", "S", 3)
+
+
+def test_third_party_can_run_from_manifest_alone(ref_export):
+    """Follow only manifest.json: crops in, score map out, with the documented grid."""
+    raw = json.loads((ref_export / "manifest.json").read_text())
+    g = raw["graphs"]
+    t = ort.InferenceSession(str(ref_export / g["template"]["file"]), providers=["CPUExecutionProvider"])
+    s = ort.InferenceSession(str(ref_export / g["search"]["file"]), providers=["CPUExecutionProvider"])
+    z = np.zeros((1, raw["template_size"], raw["template_size"], 3), dtype=g["template"]["inputs"][0]["dtype"])
+    x = np.zeros((1, raw["search_sizes"][0], raw["search_sizes"][0], 3), dtype=g["search"]["inputs"][1]["dtype"])
+    (f,) = t.run([g["template"]["outputs"][0]["name"]], {g["template"]["inputs"][0]["name"]: z})
+    outs = s.run([o["name"] for o in g["search"]["outputs"]],
+                 {g["search"]["inputs"][0]["name"]: f, g["search"]["inputs"][1]["name"]: x})
+    assert outs[0].shape[-1] == raw["score_sizes"][str(raw["search_sizes"][0])]
+
+
+@pytest.fixture
+def reuse_graphs(ref_export, monkeypatch):
+    """Make run_export copy the session's already-exported graphs instead of exporting again (45 s each).
+
+    Everything after the torch.onnx.export calls (stamping, checker, verification,
+    manifest) still runs for real on real graphs.
+    """
+    import ettrack.export.exporter as exporter
+
+    monkeypatch.setattr(exporter, "export_template", lambda m, path, c: shutil.copy(ref_export / "template.onnx", path))
+    monkeypatch.setattr(exporter, "export_search", lambda m, path, c: shutil.copy(ref_export / "search.onnx", path))
+
+
+def test_failed_parity_fails_export_with_figures(ref_ckpt, tmp_path, reuse_graphs):
+    """A parity figure over the tolerance fails the export, names the figures, and leaves no graphs behind."""
+    with pytest.raises(ExportError, match=r"onnxruntime disagrees with PyTorch by .* > 1e-12 \(N=1 S=256: features"):
+        run_export(ExportConfig(ref_ckpt, tmp_path / "out", tolerance=1e-12), progress=lambda _m: None)
+    assert not list((tmp_path / "out").glob("*.onnx")) and not (tmp_path / "out" / "manifest.json").exists()
+
+
+def _run_cli(args):
+    result = CliRunner().invoke(export_main, [str(a) for a in args])
+    assert result.exception is None or isinstance(result.exception, SystemExit), result.exception
+    return result
+
+
+def test_cli_missing_checkpoint(tmp_path):
+    r = _run_cli([tmp_path / "none.pth", tmp_path / "out"])
+    assert r.exit_code == 2 and "checkpoint not found" in r.output
+
+
+def test_cli_empty_and_corrupt_checkpoint(tmp_path):
+    empty = tmp_path / "empty.pth"
+    empty.write_bytes(b"")
+    r = _run_cli([empty, tmp_path / "out"])
+    assert r.exit_code == 2 and "empty" in r.output
+    bad = tmp_path / "bad.pth"
+    bad.write_bytes(b"PK\x03\x04 truncated zip")
+    r = _run_cli([bad, tmp_path / "out"])
+    assert r.exit_code == 2 and "cannot read checkpoint" in r.output
+
+
+def test_cli_wrong_architecture(tmp_path):
+    path = tmp_path / "other.pth"
+    torch.save({"state_dict": {"module.fc.weight": torch.zeros(2, 2)}}, path)
+    r = _run_cli([path, tmp_path / "out"])
+    assert r.exit_code == 2
+    assert "missing keys 626" in r.output and "unexpected keys 1: fc.weight" in r.output
+
+
+def test_cli_unwritable_output_folder(ref_ckpt, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("I am a file")
+    r = _run_cli([ref_ckpt, blocker / "out"])
+    assert r.exit_code == 2 and "cannot write to output folder" in r.output
+
+
+def test_cli_export_no_verify(ref_ckpt, tmp_path, reuse_graphs):
+    r = _run_cli([ref_ckpt, tmp_path / "out", "--no-verify"])
+    assert r.exit_code == 0, r.output
+    assert "[1/5] loading checkpoint" in r.output and "[5/5] writing" in r.output
+    raw = json.loads((tmp_path / "out" / "manifest.json").read_text())
+    assert raw["parity"] == {"skipped": True}
+    assert (tmp_path / "out" / "template.onnx").is_file() and (tmp_path / "out" / "search.onnx").is_file()
