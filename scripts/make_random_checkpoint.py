@@ -1,0 +1,31 @@
+"""Write a deterministic *untrained* E.T.Track checkpoint in the official file format.
+
+Used by ``make demo`` until trained demo weights exist: it exercises the whole
+pipeline (export, verification, tracking, annotated video), but the boxes it
+produces are not meaningful tracking.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import torch
+
+from ettrack.model import ETTrack, save_checkpoint
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("out", type=Path)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    torch.manual_seed(args.seed)
+    model = ETTrack().eval()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    save_checkpoint(model, args.out, epoch=0, note="UNTRAINED random weights (seed %d): demo only" % args.seed)
+    print(f"wrote {args.out} (untrained, random weights, seed {args.seed})")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,518 @@
+"""End-to-end tests of ``ettrack-track``: happy paths, every bad input, Ctrl-C.
+
+Most runs go through :class:`click.testing.CliRunner` (in-process, fast). Where the
+real process matters (native libraries writing to fd 2, no traceback, SIGINT) the
+installed console script runs in a subprocess.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner, Result
+
+from ettrack.runtime.cli import EXIT_INTERRUPTED, EXIT_STOPPED_EARLY, main
+
+from .conftest import VOT_BAG, need
+
+SUMMARY = re.compile(r"^frames (\d+), mean FPS \d+\.\d, mean score (\d+\.\d{3}|nan)", re.M)
+DEV_BOX = "254,138,52,44"  # first line of seq_dev_orbit/groundtruth_rect.txt
+DEV_BOX_LINE = "254.0000,138.0000,52.0000,44.0000"
+DEV_SIZE = "416x320"
+
+
+# -- helpers --------------------------------------------------------------------------------------
+
+
+def cli(*args: object) -> Result:
+    """Run the CLI in-process (no progress bar)."""
+    return CliRunner().invoke(main, ["--no-progress", *map(str, args)])
+
+
+def assert_clean(result: Result) -> None:
+    """The CLI ended through sys.exit with its own message, never an uncaught exception."""
+    assert result.exception is None or isinstance(result.exception, SystemExit), (
+        f"uncaught {result.exception!r}\n{result.output}"
+    )
+    assert "Traceback" not in result.output
+
+
+def assert_error(result: Result, code: int, *needles: str) -> str:
+    """Exit ``code``, one 'ettrack-track: error:' message on stderr holding every needle."""
+    assert_clean(result)
+    assert result.exit_code == code, result.output
+    err = result.stderr
+    assert err.startswith("ettrack-track: error: "), err
+    for needle in needles:
+        assert needle in err, f"{needle!r} not in {err!r}"
+    assert result.stdout == "", "no summary line after an error"
+    return err
+
+
+def assert_ok(result: Result, frames: int) -> re.Match:
+    assert_clean(result)
+    assert result.exit_code == 0, result.output
+    m = SUMMARY.search(result.stdout)
+    assert m, result.stdout
+    assert int(m.group(1)) == frames
+    return m
+
+
+def read_lines(path: Path, n_values: int = 4) -> list[list[float]]:
+    """Box file lines as floats; every line must hold ``n_values`` finite numbers."""
+    rows = []
+    for line in path.read_text().splitlines():
+        values = [float(v) for v in line.split(",")]
+        assert len(values) == n_values, line
+        assert all(math.isfinite(v) for v in values), line
+        rows.append(values)
+    return rows
+
+
+def iou(a, b) -> float:
+    ax, ay, aw, ah = a
+    bx, by, bw, bh = b
+    iw = max(0.0, min(ax + aw, bx + bw) - max(ax, bx))
+    ih = max(0.0, min(ay + ah, by + bh) - max(ay, by))
+    inter = iw * ih
+    return inter / (aw * ah + bw * bh - inter)
+
+
+def assert_matches_ref(rows: list[list[float]], ref_boxes: list[list[float]]) -> None:
+    assert len(rows) <= len(ref_boxes)
+    for i, (got, want) in enumerate(zip(rows, ref_boxes)):
+        assert iou(got, want) >= 0.99, (i, got, want)
+
+
+def track_script() -> list[str]:
+    """The installed ``ettrack-track`` console script, or ``python -m`` as a fallback."""
+    script = Path(sys.executable).with_name("ettrack-track")
+    return [str(script)] if script.is_file() else [sys.executable, "-m", "ettrack.runtime.cli"]
+
+
+def run_process(*args: object, timeout: float = 60) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [*track_script(), "--no-progress", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def copy_export(src: Path, dst: Path) -> Path:
+    shutil.copytree(src, dst)
+    return dst
+
+
+def edit_manifest(folder: Path, edit) -> None:
+    path = folder / "manifest.json"
+    raw = json.loads(path.read_text())
+    edit(raw)
+    path.write_text(json.dumps(raw, indent=2))
+
+
+def sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def bag() -> Path:
+    return need(VOT_BAG)
+
+
+# -- 1. happy paths -------------------------------------------------------------------------------
+
+
+def test_otb_folder_all_outputs(ref_export, dev_orbit, ref_tracks, tmp_path):
+    """The OTB folder's own groundtruth_rect.txt gives the box; boxes, JSON Lines and video are written."""
+    out, js, video = tmp_path / "boxes.txt", tmp_path / "frames.jsonl", tmp_path / "out.mp4"
+    result = cli("--onnx", ref_export, dev_orbit, "--output", out, "--json", js, "--output-video", video)
+    m = assert_ok(result, 50)
+    assert 0.0 <= float(m.group(2)) <= 1.0
+    assert f"wrote {out}, {js}, {video}" in result.stdout
+
+    lines = out.read_text().splitlines()
+    assert len(lines) == 50
+    assert lines[0] == DEV_BOX_LINE
+    rows = read_lines(out)
+    assert_matches_ref(rows, ref_tracks["boxes"])
+
+    records = [json.loads(line) for line in js.read_text().splitlines()]
+    assert len(records) == 50
+    for i, rec in enumerate(records):
+        assert set(rec) == {"frame", "boxes", "scores", "time_ms"}
+        assert rec["frame"] == i
+        assert len(rec["boxes"]) == 1
+        assert rec["boxes"][0] == pytest.approx(rows[i], abs=1e-3)
+        assert isinstance(rec["time_ms"], (int, float)) and rec["time_ms"] >= 0
+        if i == 0:
+            assert rec["scores"] is None
+        else:
+            assert len(rec["scores"]) == 1 and 0.0 <= rec["scores"][0] <= 1.0
+
+    cap = cv2.VideoCapture(str(video))
+    try:
+        assert cap.isOpened()
+        n = 0
+        while True:
+            ok, frame = cap.read()
+            if not ok:
+                break
+            assert frame.shape == (320, 416, 3)
+            n += 1
+    finally:
+        cap.release()
+    assert n == 50
+
+
+def test_init_file_on_plain_folder(ref_export, dev_orbit, ref_tracks, tmp_path):
+    out = tmp_path / "boxes.txt"
+    result = cli("--onnx", ref_export, dev_orbit / "img", "--init-file", dev_orbit / "groundtruth_rect.txt",
+                 "--output", out, "--max-frames", 12)
+    assert_ok(result, 12)
+    rows = read_lines(out)
+    assert len(rows) == 12
+    assert out.read_text().splitlines()[0] == DEV_BOX_LINE
+    assert_matches_ref(rows, ref_tracks["boxes"])
+
+
+def test_bbox_on_plain_folder(ref_export, dev_orbit, ref_tracks, tmp_path):
+    """--bbox on a plain image folder (no ground truth beside it); also accepts spaces after commas."""
+    out = tmp_path / "boxes.txt"
+    result = cli("--onnx", ref_export, dev_orbit / "img", "--bbox", "254, 138, 52, 44", "--output", out,
+                 "--max-frames", 12, "--threads", 1)
+    assert_ok(result, 12)
+    rows = read_lines(out)
+    assert len(rows) == 12
+    assert out.read_text().splitlines()[0] == DEV_BOX_LINE
+    assert_matches_ref(rows, ref_tracks["boxes"])
+
+
+def test_two_targets(ref_export, dev_orbit, ref_tracks, tmp_path):
+    """Repeated --bbox: one line per frame holding x1,y1,w1,h1,x2,y2,w2,h2; JSON has two boxes and scores."""
+    out, js = tmp_path / "boxes.txt", tmp_path / "frames.jsonl"
+    second = "60,200,40,36"
+    result = cli("--onnx", ref_export, dev_orbit, "--bbox", DEV_BOX, "--bbox", second, "--output", out,
+                 "--json", js, "--max-frames", 10)
+    assert_ok(result, 10)
+    lines = out.read_text().splitlines()
+    assert len(lines) == 10
+    assert lines[0] == DEV_BOX_LINE + ",60.0000,200.0000,40.0000,36.0000"
+    rows = read_lines(out, n_values=8)
+    # The first target is tracked exactly as if it were alone (batched calls do not mix targets).
+    assert_matches_ref([r[:4] for r in rows], ref_tracks["boxes"])
+    assert all(r[6] > 0 and r[7] > 0 for r in rows)
+    records = [json.loads(line) for line in js.read_text().splitlines()]
+    assert [r["frame"] for r in records] == list(range(10))
+    assert all(len(r["boxes"]) == 2 for r in records)
+    assert records[0]["scores"] is None
+    assert all(len(r["scores"]) == 2 and all(0 <= s <= 1 for s in r["scores"]) for r in records[1:])
+
+
+def test_video_input_with_max_frames(ref_export, bag, tmp_path):
+    out = tmp_path / "bag.txt"
+    result = cli("--onnx", ref_export, bag / "bag.avi", "--max-frames", 15,
+                 "--init-file", bag / "groundtruth_rect.txt", "--output", out)
+    assert_ok(result, 15)
+    rows = read_lines(out)
+    assert len(rows) == 15
+    first_gt = [float(v) for v in (bag / "groundtruth_rect.txt").read_text().splitlines()[0].split(",")]
+    assert rows[0] == pytest.approx(first_gt, abs=1e-4)
+    assert result.stderr == ""  # no warning: stopping at --max-frames is not "ended early"
+
+
+def test_summary_without_outputs(ref_export, dev_orbit):
+    result = cli("--onnx", ref_export, dev_orbit, "--max-frames", 3)
+    assert_ok(result, 3)
+    assert "wrote" not in result.stdout
+
+
+# -- 2a. bad ONNX folder ---------------------------------------------------------------------------
+
+
+def test_missing_onnx_folder(dev_orbit, tmp_path):
+    missing = tmp_path / "no_such_export"
+    assert_error(cli("--onnx", missing, dev_orbit), 2, "ONNX folder not found", str(missing))
+
+
+def test_folder_without_manifest(dev_orbit, tmp_path):
+    assert_error(cli("--onnx", tmp_path, dev_orbit), 2, "no manifest.json in", str(tmp_path))
+
+
+def test_corrupt_manifest(ref_export, dev_orbit, tmp_path):
+    exp = copy_export(ref_export, tmp_path / "exp")
+    (exp / "manifest.json").write_text('{"format_version": 1, "graphs": ')
+    assert_error(cli("--onnx", exp, dev_orbit), 2, "corrupt manifest", str(exp / "manifest.json"))
+
+
+def test_manifest_missing_entry(ref_export, dev_orbit, tmp_path):
+    exp = copy_export(ref_export, tmp_path / "exp")
+    edit_manifest(exp, lambda raw: raw.pop("graphs"))
+    assert_error(cli("--onnx", exp, dev_orbit), 2, "missing or has a malformed entry", "graphs")
+
+
+def test_template_garbage_sha_mismatch(ref_export, dev_orbit, tmp_path):
+    exp = copy_export(ref_export, tmp_path / "exp")
+    (exp / "template.onnx").write_bytes(os.urandom(4096))
+    assert_error(cli("--onnx", exp, dev_orbit), 2, "template graph", "template.onnx", "sha256 differs")
+
+
+def _garbage_template_matching_sha(ref_export: Path, tmp_path: Path) -> Path:
+    exp = copy_export(ref_export, tmp_path / "exp")
+    garbage = exp / "template.onnx"
+    garbage.write_bytes(b"this is not an onnx model\x00\xff" * 200)
+    digest = sha256(garbage)
+    edit_manifest(exp, lambda raw: raw["graphs"]["template"].__setitem__("sha256", digest))
+    return exp
+
+
+def test_template_garbage_with_matching_sha(ref_export, dev_orbit, tmp_path):
+    exp = _garbage_template_matching_sha(ref_export, tmp_path)
+    assert_error(cli("--onnx", exp, dev_orbit), 2, "cannot load template graph", "template.onnx")
+
+
+def test_missing_search_graph(ref_export, dev_orbit, tmp_path):
+    exp = copy_export(ref_export, tmp_path / "exp")
+    (exp / "search.onnx").unlink()
+    assert_error(cli("--onnx", exp, dev_orbit), 2, "search graph missing", "search.onnx")
+
+
+def _mixed_export(ref_export: Path, tmp_path: Path) -> Path:
+    """search.onnx re-stamped with another export id, its sha256 updated: only the id check can tell."""
+    onnx = pytest.importorskip("onnx")
+    exp = copy_export(ref_export, tmp_path / "exp")
+    search = exp / "search.onnx"
+    model = onnx.load(str(search))
+    props = {p.key: p for p in model.metadata_props}
+    assert "ettrack.export_id" in props
+    props["ettrack.export_id"].value = "another-export-0000"
+    onnx.save(model, str(search))
+    digest = sha256(search)
+    edit_manifest(exp, lambda raw: raw["graphs"]["search"].__setitem__("sha256", digest))
+    return exp
+
+
+def test_graphs_from_two_exports(ref_export, dev_orbit, tmp_path):
+    exp = _mixed_export(ref_export, tmp_path)
+    export_id = json.loads((exp / "manifest.json").read_text())["export_id"]
+    assert_error(cli("--onnx", exp, dev_orbit), 2, "search graph", "another-export-0000", export_id,
+                 "same ettrack-export run")
+
+
+def test_manifest_input_names_do_not_match_graph(ref_export, dev_orbit, tmp_path):
+    exp = copy_export(ref_export, tmp_path / "exp")
+    edit_manifest(exp, lambda raw: raw["graphs"]["template"]["inputs"][0].__setitem__("name", "pixels"))
+    assert_error(cli("--onnx", exp, dev_orbit), 2, "template graph", "does not match the manifest", "pixels")
+
+
+# -- 2b. bad input -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("with_box", [False, True], ids=["no-bbox", "bbox"])
+def test_nonexistent_input(ref_export, tmp_path, with_box):
+    """The missing INPUT is named even without --bbox (not "no initial box")."""
+    missing = tmp_path / "nothing_here.mp4"
+    args = ["--bbox", "1,1,5,5"] if with_box else []
+    assert_error(cli("--onnx", ref_export, missing, *args), 2, "no such file or folder", str(missing))
+
+
+def test_empty_video_file(ref_export, tmp_path):
+    empty = tmp_path / "empty.avi"
+    empty.write_bytes(b"")
+    assert_error(cli("--onnx", ref_export, empty, "--bbox", "1,1,5,5"), 2, "empty or unreadable video",
+                 str(empty))
+
+
+def test_garbage_video_file(ref_export, tmp_path):
+    garbage = tmp_path / "garbage.avi"
+    garbage.write_bytes(np.random.default_rng(0).integers(0, 256, 8192, dtype=np.uint8).tobytes())
+    assert_error(cli("--onnx", ref_export, garbage, "--bbox", "1,1,5,5"), 2, "empty or unreadable video",
+                 str(garbage))
+
+
+def test_empty_image_folder(ref_export, tmp_path):
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    (folder / "notes.txt").write_text("not an image")
+    assert_error(cli("--onnx", ref_export, folder, "--bbox", "1,1,5,5"), 2, "no images in", str(folder))
+
+
+def test_corrupt_fifth_image_stops_early(ref_export, dev_orbit, ref_tracks, tmp_path):
+    folder = tmp_path / "seq"
+    folder.mkdir()
+    images = sorted((dev_orbit / "img").glob("*.jpg"))[:10]
+    for p in images:
+        shutil.copy(p, folder / p.name)
+    bad = folder / images[4].name
+    bad.write_bytes(b"\x00garbage, not a jpeg\xff" * 50)
+    out, js = tmp_path / "boxes.txt", tmp_path / "frames.jsonl"
+    result = cli("--onnx", ref_export, folder, "--bbox", DEV_BOX, "--output", out, "--json", js)
+    assert_clean(result)
+    assert result.exit_code == EXIT_STOPPED_EARLY == 3, result.output
+    assert "ettrack-track: warning:" in result.stderr
+    assert str(bad) in result.stderr and "results so far are written" in result.stderr
+    m = SUMMARY.search(result.stdout)
+    assert m and int(m.group(1)) == 4, result.stdout
+    rows = read_lines(out)
+    assert len(rows) == 4
+    assert_matches_ref(rows, ref_tracks["boxes"])
+    assert len(js.read_text().splitlines()) == 4
+
+
+@pytest.mark.parametrize(
+    "box, needles",
+    [
+        ("1000,1000,5,5", ["invalid box 1000,1000,5,5", f"outside the frame {DEV_SIZE}"]),
+        ("-100,10,50,50", ["outside the frame"]),
+        ("10,10,0,5", ["invalid box 10,10,0,5", "zero or negative size", "w=0"]),
+        ("10,10,5,-3", ["invalid box 10,10,5,-3", "zero or negative size", "h=-3"]),
+        ("1,2,3", ["invalid box '1,2,3'", "got 3 numbers, expected 4"]),
+        ("1,2,x,4", ["invalid box '1,2,x,4'", "'x' is not a number"]),
+    ],
+    ids=["outside", "left-of-frame", "zero-width", "negative-height", "three-numbers", "not-a-number"],
+)
+def test_bad_bbox(ref_export, dev_orbit, tmp_path, box, needles):
+    out = tmp_path / "boxes.txt"
+    assert_error(cli("--onnx", ref_export, dev_orbit, "--bbox", box, "--output", out), 2, *needles)
+    assert not out.exists()
+
+
+def test_bad_second_bbox(ref_export, dev_orbit):
+    assert_error(cli("--onnx", ref_export, dev_orbit, "--bbox", DEV_BOX, "--bbox", "5,5,0,0"), 2,
+                 "invalid box 5,5,0,0", "zero or negative size")
+
+
+def test_bbox_and_init_file(ref_export, dev_orbit):
+    result = cli("--onnx", ref_export, dev_orbit, "--bbox", DEV_BOX, "--init-file", dev_orbit / "groundtruth_rect.txt")
+    assert_error(result, 2, "either --bbox or --init-file, not both")
+
+
+def test_no_box_for_plain_folder(ref_export, dev_orbit):
+    assert_error(cli("--onnx", ref_export, dev_orbit / "img"), 2, "no initial box", "--bbox", "--init-file")
+
+
+def test_missing_init_file(ref_export, dev_orbit, tmp_path):
+    missing = tmp_path / "gt.txt"
+    assert_error(cli("--onnx", ref_export, dev_orbit / "img", "--init-file", missing), 2, "init file not found",
+                 str(missing))
+
+
+def test_camera_cannot_be_opened(ref_export):
+    assert_error(cli("--onnx", ref_export, "97", "--bbox", "1,1,5,5"), 2, "cannot open camera 97")
+
+
+def test_output_parent_is_a_file(ref_export, dev_orbit, tmp_path):
+    blocker = tmp_path / "blocker"
+    blocker.write_text("a regular file")
+    out = blocker / "boxes.txt"
+    assert_error(cli("--onnx", ref_export, dev_orbit, "--output", out), 2, str(out), "cannot create folder")
+
+
+def test_bad_video_extension(ref_export, dev_orbit, tmp_path):
+    out = tmp_path / "out.gif"
+    assert_error(cli("--onnx", ref_export, dev_orbit, "--output-video", out), 2, "unsupported extension", ".gif")
+
+
+@pytest.mark.parametrize("args", [["--threads", "0"], ["--max-frames", "0"]], ids=["threads", "max-frames"])
+def test_bad_option_values(ref_export, dev_orbit, args):
+    """click's own usage errors: exit 2, the option named, no traceback."""
+    result = cli("--onnx", ref_export, dev_orbit, *args)
+    assert_clean(result)
+    assert result.exit_code == 2
+    assert args[0] in result.stderr and "Invalid value" in result.stderr
+
+
+# -- 2c. the real process: no traceback, no native-library noise --------------------------------
+
+
+@pytest.mark.parametrize(
+    "case", ["unloadable-graph", "garbage-video", "camera", "output-parent-file", "bad-box"],
+)
+def test_real_process_errors(ref_export, dev_orbit, tmp_path, case):
+    """Native code (onnxruntime, OpenCV/FFmpeg) writes straight to fd 2: only our one error line may show."""
+    if case == "unloadable-graph":
+        args, needle = ["--onnx", _garbage_template_matching_sha(ref_export, tmp_path), dev_orbit], \
+            "cannot load template graph"
+    elif case == "garbage-video":
+        garbage = tmp_path / "garbage.mp4"
+        garbage.write_bytes(np.random.default_rng(1).integers(0, 256, 8192, dtype=np.uint8).tobytes())
+        args, needle = ["--onnx", ref_export, garbage, "--bbox", "1,1,5,5"], "empty or unreadable video"
+    elif case == "camera":
+        args, needle = ["--onnx", ref_export, "97", "--bbox", "1,1,5,5"], "cannot open camera 97"
+    elif case == "output-parent-file":
+        (tmp_path / "f").write_text("x")
+        args, needle = ["--onnx", ref_export, dev_orbit, "--output", tmp_path / "f" / "o.txt"], "cannot create folder"
+    else:
+        args, needle = ["--onnx", ref_export, dev_orbit, "--bbox", "0,0,0,0"], "zero or negative size"
+    proc = run_process(*args)
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr + proc.stdout
+    err_lines = proc.stderr.strip().splitlines()
+    assert len(err_lines) == 1 and err_lines[0].startswith("ettrack-track: error: "), proc.stderr
+    assert needle in err_lines[0]
+    assert proc.stdout == ""
+
+
+def test_real_process_ok(ref_export, dev_orbit, tmp_path):
+    out = tmp_path / "boxes.txt"
+    proc = run_process("--onnx", ref_export, dev_orbit, "--output", out, "--max-frames", 5)
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr == ""
+    assert SUMMARY.search(proc.stdout) and proc.stdout.startswith("frames 5,")
+    assert len(read_lines(out)) == 5
+
+
+# -- 3. Ctrl-C -----------------------------------------------------------------------------------
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
+def test_ctrl_c_keeps_results(ref_export, bag, tmp_path):
+    out = tmp_path / "bag.txt"
+    cmd = [*track_script(), "--no-progress", "--onnx", str(ref_export), str(bag / "bag.avi"),
+           "--init-file", str(bag / "groundtruth_rect.txt"), "--output", str(out)]
+    # A parent that ignores SIGINT (background job, some CI runners) would pass SIG_IGN on; undo that.
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        deadline = time.monotonic() + 60
+        before = 0
+        while time.monotonic() < deadline and proc.poll() is None:
+            if out.exists():
+                before = len(out.read_text().splitlines())
+                if before >= 5:
+                    break
+            time.sleep(0.01)
+        assert proc.poll() is None, f"ended before Ctrl-C: {proc.returncode}"
+        assert before >= 5, "no 5 output lines within 60 s"
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == EXIT_INTERRUPTED == 130, stderr
+    assert "Traceback" not in stderr + stdout
+    assert "interrupted" in stderr and "results so far are written" in stderr
+    rows = read_lines(out)  # every line complete: 4 finite numbers
+    assert before <= len(rows) < 196
+    assert out.read_text().endswith("\n")
+    first_gt = [float(v) for v in (bag / "groundtruth_rect.txt").read_text().splitlines()[0].split(",")]
+    assert rows[0] == pytest.approx(first_gt, abs=1e-4)
+    m = SUMMARY.search(stdout)
+    assert m, stdout
+    # The summary counts the frames actually done (the write of the last line may precede the count by a hair).
+    assert len(rows) - 1 <= int(m.group(1)) <= len(rows)
