@@ -1,1 +1,11 @@
-"""ettrack.runtime"""
+"""ettrack.runtime: the slim E.T.Track runtime (onnxruntime, numpy, OpenCV; never torch)."""
+
+from .errors import BoxError, EttrackError, InputError, ModelFileError
+from .params import TrackerParams
+from .session import SessionConfig
+from .tracker import MultiTracker, Tracker, TrackResult
+
+__all__ = [
+    "Tracker", "MultiTracker", "TrackResult", "TrackerParams", "SessionConfig",
+    "EttrackError", "InputError", "ModelFileError", "BoxError",
+]
