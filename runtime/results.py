@@ -69,9 +69,9 @@ def _prepare_parent(path: Path) -> None:
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise InputError(
-            f"cannot create folder {parent} for output {path}: {exc.strerror or exc}"
-        ) from None
+        blocker = next((a for a in (parent, *parent.parents) if a.exists() and not a.is_dir()), None)
+        reason = f"{blocker} is a file, not a folder" if blocker is not None else (exc.strerror or str(exc))
+        raise InputError(f"cannot create folder {parent} for output {path}: {reason}") from None
 
 
 def _open_text(path: str | Path) -> tuple[Path, IO[str]]:

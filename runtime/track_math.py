@@ -37,6 +37,7 @@ __all__ = [
     "is_small_target",
     "StepResult",
     "track_step",
+    "hold_invalid",
 ]
 
 
@@ -329,7 +330,8 @@ def track_step(
     x1, y1, x2, y2 = decode_boxes(reg, gx, gy)
     ts = size * scale[:, None]
     penalty = size_penalty(x1, y1, x2, y2, ts, params.penalty_k)
-    idx, r, c = select_peak(score, penalty, window, params.window_influence)
+    with np.errstate(invalid="ignore"):
+        idx, r, c = select_peak(score, penalty, window, params.window_influence)
     peak_box = np.stack([gather_peak(a, idx) for a in (x1, y1, x2, y2)], axis=1)
     peak_score = gather_peak(score, idx)
     new_center, new_size = update_state(
@@ -337,3 +339,21 @@ def track_step(
     )
     new_center, new_size = clamp_state(new_center, new_size, frame_wh, params.min_size)
     return StepResult(new_center, new_size, peak_score, np.stack([r, c], axis=1))
+
+
+def hold_invalid(
+    prev_center: np.ndarray, prev_size: np.ndarray, step: StepResult
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Keep a target's previous state where the step produced non-finite numbers.
+
+    The reference has no such guard: a network that predicts zero-sized boxes
+    everywhere (0/0 in the aspect-ratio penalty) turns its state into NaN for
+    the rest of the sequence. A trained model never gets there, but an
+    untrained or broken one can; holding the last good box (and reporting
+    score 0) keeps the tracker usable. Returns (center, size, score, valid).
+    """
+    valid = np.isfinite(step.center).all(1) & np.isfinite(step.size).all(1) & np.isfinite(step.score)
+    center = np.where(valid[:, None], step.center, prev_center)
+    size = np.where(valid[:, None], step.size, prev_size)
+    score = np.where(valid, step.score, 0.0)
+    return center, size, score, valid

@@ -126,7 +126,8 @@ class MultiTracker:
             window, grid = self._window_and_grid(instance)
             step = tm.track_step(cls_, reg, self._center[idx], self._size[idx], scale, window, grid,
                                  instance, (w, h), p)
-            self._center[idx], self._size[idx], scores[idx] = step.center, step.size, step.score
+            center, size, score, _valid = tm.hold_invalid(self._center[idx], self._size[idx], step)
+            self._center[idx], self._size[idx], scores[idx] = center, size, score
         boxes = tm.report_box(self._center, self._size)
         return [TrackResult(tuple(float(v) for v in b), float(s)) for b, s in zip(boxes, scores)]
 

@@ -418,7 +418,7 @@ def test_output_parent_is_a_file(ref_export, dev_orbit, tmp_path):
     blocker = tmp_path / "blocker"
     blocker.write_text("a regular file")
     out = blocker / "boxes.txt"
-    assert_error(cli("--onnx", ref_export, dev_orbit, "--output", out), 2, str(out), "cannot create folder")
+    assert_error(cli("--onnx", ref_export, dev_orbit, "--output", out), 2, str(out), "cannot create folder", f"{blocker} is a file, not a folder")
 
 
 def test_bad_video_extension(ref_export, dev_orbit, tmp_path):

@@ -17,6 +17,7 @@ from ettrack.runtime.track_math import (
     context_side,
     decode_boxes,
     gather_peak,
+    hold_invalid,
     hann_window,
     is_small_target,
     report_box,
@@ -455,3 +456,20 @@ def test_track_step_hand_case():
                      instance, (50, 40), P)
     np.testing.assert_array_equal(got.center, [[50.0, 40.0]])
     np.testing.assert_array_equal(got.size, [[50.0, 40.0]])
+
+
+def test_hold_invalid_keeps_previous_state_for_degenerate_predictions():
+    """All-zero regression (an untrained head) gives 0/0 in the penalty; the target holds its last box."""
+    params = TrackerParams()
+    s = params.score_size(256)
+    cls = np.zeros((2, 1, s, s))
+    reg = np.stack([np.zeros((4, s, s)), np.full((4, s, s), 20.0)])
+    center = np.array([[100.0, 80.0], [50.0, 60.0]])
+    size = np.array([[40.0, 30.0], [20.0, 25.0]])
+    scale, _ = search_geometry(size, params, 256)
+    step = track_step(cls, reg, center, size, scale, hann_window(s), score_grid(s, 256, 16), 256, (320, 240), params)
+    assert not np.isfinite(step.size[0]).all()
+    c, sz, score, valid = hold_invalid(center, size, step)
+    assert valid.tolist() == [False, True]
+    assert np.array_equal(c[0], center[0]) and np.array_equal(sz[0], size[0]) and score[0] == 0.0
+    assert np.array_equal(c[1], step.center[1]) and score[1] == step.score[1]
