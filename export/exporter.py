@@ -29,7 +29,8 @@ from ettrack.runtime.errors import EttrackError
 from ettrack.runtime.manifest import EXPORT_ID_KEY, FORMAT_VERSION, GRAPH_ROLE_KEY, MANIFEST_NAME, file_sha256
 from ettrack.runtime.params import TrackerParams
 
-from .rewrite import MEAN_RGB, STD_RGB, SearchGraph, TemplateGraph
+from .macs import count_macs
+from .rewrite import MEAN_RGB, STD_RGB, SearchGraph, TemplateGraph, normalise_like_reference
 
 OPSET = 18
 EXPORTER = "torch.onnx.export(dynamo=True)"
@@ -131,16 +132,6 @@ def export_search(model: ETTrack, path: Path, color: str) -> None:
         )
 
 
-def normalise_like_reference(pixels: np.ndarray, color: str) -> torch.Tensor:
-    """uint8 (N,H,W,3) -> float (N,3,H,W) exactly as the reference: RGB, /255, -mean, /std."""
-    x = torch.from_numpy(pixels).permute(0, 3, 1, 2).to(torch.float32)
-    if color == "bgr":
-        x = x.flip(1)
-    mean = torch.tensor(MEAN_RGB).view(1, 3, 1, 1)
-    std = torch.tensor(STD_RGB).view(1, 3, 1, 1)
-    return (x / 255.0 - mean) / std
-
-
 def verify_parity(
     model: ETTrack, template_path: Path, search_path: Path, config: ExportConfig
 ) -> dict[str, Any]:
@@ -236,7 +227,18 @@ def build_manifest(
             "python": platform.python_version(),
         },
         "parity": parity if parity is not None else {"skipped": True},
+        "macs": graph_macs(template_path, search_path, config.search_sizes),
     }
+
+
+def graph_macs(template_path: Path, search_path: Path, sizes: tuple[int, ...]) -> dict[str, Any]:
+    """Multiply-adds per target (N=1), counted on the ONNX graphs (Conv, MatMul, Gemm)."""
+    z = np.zeros((1, 127, 127, 3), np.uint8)
+    out: dict[str, Any] = {"template": count_macs(template_path, {TEMPLATE_IN: z})["total"], "search": {}}
+    for size in sizes:
+        feeds = {SEARCH_FEATURES_IN: np.zeros((1, 96, 8, 8), np.float32), SEARCH_IN: np.zeros((1, size, size, 3), np.uint8)}
+        out["search"][str(size)] = count_macs(search_path, feeds)
+    return out
 
 
 def _ettrack_version() -> str:

@@ -16,6 +16,7 @@ All rewritten modules read the model's own parameters: nothing is copied by hand
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -26,6 +27,16 @@ from ettrack.model.exemplar_transformer import ExemplarTransformer
 # ImageNet statistics in RGB order, as the reference normalises RGB crops.
 MEAN_RGB = (0.485, 0.456, 0.406)
 STD_RGB = (0.229, 0.224, 0.225)
+
+
+def normalise_like_reference(pixels: np.ndarray, color: str) -> torch.Tensor:
+    """uint8 (N,H,W,3) -> float (N,3,H,W) exactly as the reference: RGB, /255, -mean, /std."""
+    x = torch.from_numpy(np.ascontiguousarray(pixels)).permute(0, 3, 1, 2).to(torch.float32)
+    if color == "bgr":
+        x = x.flip(1)
+    mean = torch.tensor(MEAN_RGB).view(1, 3, 1, 1)
+    std = torch.tensor(STD_RGB).view(1, 3, 1, 1)
+    return (x / 255.0 - mean) / std
 
 
 def bn_scale_shift(bn: nn.BatchNorm2d) -> tuple[torch.Tensor, torch.Tensor]:

@@ -5,12 +5,14 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import onnxruntime as ort
 
 from .errors import ModelFileError
 from .manifest import EXPORT_ID_KEY, GraphSpec, Manifest, load_manifest
+from .params import TrackerParams
 
 
 @dataclass(frozen=True)
@@ -69,6 +71,21 @@ def _open(path: Path, spec: GraphSpec, role: str, options: ort.SessionOptions, e
     return sess
 
 
+class Backend(Protocol):
+    """What a tracker needs from its network: the two halves, the constants, the pixel order.
+
+    :class:`GraphPair` (onnxruntime) is the runtime's backend; the benchmark
+    adds a PyTorch one with the same interface to compare trackers end to end.
+    """
+
+    params: TrackerParams
+    color: str
+
+    def template_features(self, crops: np.ndarray) -> np.ndarray: ...
+
+    def search_maps(self, features: np.ndarray, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+
 @dataclass
 class GraphPair:
     """The template and search sessions of one export, plus its manifest."""
@@ -85,6 +102,15 @@ class GraphPair:
         t = _open(onnx_dir / manifest.template.file, manifest.template, "template", options, manifest.export_id)
         s = _open(onnx_dir / manifest.search.file, manifest.search, "search", options, manifest.export_id)
         return cls(manifest, t, s)
+
+    @property
+    def params(self):
+        return self.manifest.params
+
+    @property
+    def color(self) -> str:
+        """Channel order of the pixels the graphs take."""
+        return self.manifest.color
 
     def template_features(self, crops: np.ndarray) -> np.ndarray:
         """(N,127,127,3) uint8 crops -> (N,96,8,8) float32 features."""

@@ -9,6 +9,7 @@ search size (targets smaller than 0.4% of the frame use the 288 crop).
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -19,7 +20,16 @@ from . import track_math as tm
 from .boxes import validate_box
 from .crop import channel_means, crop_batch
 from .errors import InputError
-from .session import GraphPair, SessionConfig
+from .session import Backend, GraphPair, SessionConfig
+
+
+@dataclass(frozen=True)
+class StepTiming:
+    """Where the last ``update`` spent its time: crops (pre), the search graph, decoding (post)."""
+
+    pre_s: float
+    network_s: float
+    post_s: float
 
 
 @dataclass(frozen=True)
@@ -54,20 +64,23 @@ class MultiTracker:
 
     def __init__(
         self,
-        onnx_dir: str | os.PathLike,
+        onnx_dir: str | os.PathLike | None = None,
         threads: int | None = None,
         color: str = "bgr",
         session: SessionConfig | None = None,
+        backend: Backend | None = None,
     ) -> None:
         if color not in ("bgr", "rgb"):
             raise ValueError(f"color must be 'bgr' or 'rgb', got {color!r}")
-        config = session or SessionConfig(threads=threads)
-        self.graphs = GraphPair.load(onnx_dir, config)
-        self.manifest = self.graphs.manifest
-        self.params = self.manifest.params
+        if backend is None:
+            if onnx_dir is None:
+                raise ValueError("give onnx_dir (an ettrack-export folder) or a backend")
+            backend = GraphPair.load(onnx_dir, session or SessionConfig(threads=threads))
+        self.graphs = backend
+        self.params = backend.params
         self.color = color
         # Crops are taken in the frame's channel order and flipped only if the graph wants the other one.
-        self._flip = color != self.manifest.color
+        self._flip = color != backend.color
         self._center = np.zeros((0, 2))
         self._size = np.zeros((0, 2))
         self._instance = np.zeros(0, dtype=np.int64)
@@ -75,6 +88,7 @@ class MultiTracker:
         self._pad: np.ndarray | None = None
         self._frame_wh: tuple[int, int] | None = None
         self._geometry: dict[int, tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]] = {}
+        self.last_timing: StepTiming | None = None
 
     @property
     def num_targets(self) -> int:
@@ -113,23 +127,32 @@ class MultiTracker:
         """Track every target into ``frame``; returns one :class:`TrackResult` per target, in init order."""
         if self._pad is None:
             raise RuntimeError("call init() before update()")
+        t0 = time.perf_counter()
         frame = prepare_frame(frame)
         h, w = frame.shape[:2]
         p = self.params
         scores = np.zeros(self.num_targets)
+        crop_s = net_s = post_s = 0.0
         for instance in np.unique(self._instance):
             idx = np.flatnonzero(self._instance == instance)
             instance = int(instance)
             scale, sides = tm.search_geometry(self._size[idx], p, instance)
-            crops = crop_batch(frame, self._center[idx], sides, instance, self._pad)
-            cls_, reg = self.graphs.search_maps(self._features[idx], self._to_graph_order(crops))
+            crops = self._to_graph_order(crop_batch(frame, self._center[idx], sides, instance, self._pad))
+            t1 = time.perf_counter()
+            cls_, reg = self.graphs.search_maps(self._features[idx], crops)
+            t2 = time.perf_counter()
             window, grid = self._window_and_grid(instance)
             step = tm.track_step(cls_, reg, self._center[idx], self._size[idx], scale, window, grid,
                                  instance, (w, h), p)
             center, size, score, _valid = tm.hold_invalid(self._center[idx], self._size[idx], step)
             self._center[idx], self._size[idx], scores[idx] = center, size, score
+            t3 = time.perf_counter()
+            crop_s, net_s, post_s = crop_s + (t1 - t0), net_s + (t2 - t1), post_s + (t3 - t2)
+            t0 = t3
         boxes = tm.report_box(self._center, self._size)
-        return [TrackResult(tuple(float(v) for v in b), float(s)) for b, s in zip(boxes, scores)]
+        results = [TrackResult(tuple(float(v) for v in b), float(s)) for b, s in zip(boxes, scores)]
+        self.last_timing = StepTiming(pre_s=crop_s, network_s=net_s, post_s=post_s + time.perf_counter() - t0)
+        return results
 
     @property
     def instance_sizes(self) -> list[int]:
@@ -145,16 +168,13 @@ class Tracker:
 
     def __init__(
         self,
-        onnx_dir: str | os.PathLike,
+        onnx_dir: str | os.PathLike | None = None,
         threads: int | None = None,
         color: str = "bgr",
         session: SessionConfig | None = None,
+        backend: Backend | None = None,
     ) -> None:
-        self._multi = MultiTracker(onnx_dir, threads=threads, color=color, session=session)
-
-    @property
-    def manifest(self):
-        return self._multi.manifest
+        self._multi = MultiTracker(onnx_dir, threads=threads, color=color, session=session, backend=backend)
 
     @property
     def instance_size(self) -> int:
@@ -165,3 +185,7 @@ class Tracker:
 
     def update(self, frame: np.ndarray) -> TrackResult:
         return self._multi.update(frame)[0]
+
+    @property
+    def last_timing(self) -> StepTiming | None:
+        return self._multi.last_timing

@@ -22,6 +22,10 @@ def main() -> None:
     args = ap.parse_args()
     torch.manual_seed(args.seed)
     model = ETTrack().eval()
+    with torch.no_grad():
+        # Positive regression bias: untrained boxes of a plausible size (~2 strides to each side)
+        # instead of all-zero distances, which make the reference's size penalty 0/0.
+        model.reg_pred_head.bbox_pred.bias.fill_(2.0)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     save_checkpoint(model, args.out, epoch=0, note="UNTRAINED random weights (seed %d): demo only" % args.seed)
     print(f"wrote {args.out} (untrained, random weights, seed {args.seed})")

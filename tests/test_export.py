@@ -14,13 +14,13 @@ import onnxruntime as ort  # noqa: E402
 from click.testing import CliRunner  # noqa: E402
 
 from ettrack.export.cli import main as export_main  # noqa: E402
-from ettrack.export.exporter import (  # noqa: E402
-    ExportConfig,
-    ExportError,
+from ettrack.export.exporter import ExportConfig, ExportError, run_export  # noqa: E402
+from ettrack.export.rewrite import (  # noqa: E402
+    BatchedExemplarTransformer,
+    SearchGraph,
+    TemplateGraph,
     normalise_like_reference,
-    run_export,
 )
-from ettrack.export.rewrite import BatchedExemplarTransformer, SearchGraph, TemplateGraph  # noqa: E402
 from ettrack.model import load_model  # noqa: E402
 from ettrack.model.exemplar_transformer import ExemplarTransformer  # noqa: E402
 
@@ -139,6 +139,10 @@ def test_manifest_describes_the_export(ref_export, ref_ckpt):
     assert [t.name for t in m.search.inputs] == ["template_features", "search"]
     assert [t.name for t in m.search.outputs] == ["cls", "reg"]
     assert m.search.inputs[1].shape == ("N", "S", "S", 3)
+    # multiply-adds counted on the graphs: ~1.7 G per 256 search, more at 288, ~83 M per template
+    assert 1.5e9 < raw["macs"]["search"]["256"]["total"] < 1.9e9
+    assert raw["macs"]["search"]["288"]["total"] > raw["macs"]["search"]["256"]["total"]
+    assert 5e7 < raw["macs"]["template"] < 1.2e8
 
 
 def test_third_party_can_run_from_manifest_alone(ref_export):

@@ -1,0 +1,160 @@
+"""Run the ONNX tracker over a dataset and store results in the toolkits' own layouts.
+
+Layouts (``ResultLayout``):
+
+* ``pysot`` (OTB, UAV123, NFS, LaSOT, TrackingNet, VOT, folder):
+  ``RESULTS/<tracker>/<seq>.txt``, one ``x,y,w,h`` line per frame, plus
+  ``RESULTS/<tracker>/<seq>_time.txt`` (seconds per frame) for the FPS column.
+* ``got10k``: ``RESULTS/<tracker>/<seq>/<seq>_001.txt`` + ``<seq>_time.txt``,
+  as the GOT-10k toolkit writes and its server expects.
+
+A sequence's result files are written to temporary names and renamed when the
+sequence is complete, so an interrupted run leaves no half file behind and the
+next run (resume) re-tracks only what is missing.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Iterable, Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .errors import EttrackError, InputError
+
+
+@dataclass(frozen=True)
+class ResultLayout:
+    """Where one tracker's results for one sequence live."""
+
+    root: Path
+    tracker: str
+    style: str = "pysot"  # or "got10k"
+
+    def boxes_path(self, seq: str) -> Path:
+        if self.style == "got10k":
+            return self.root / self.tracker / seq / f"{seq}_001.txt"
+        return self.root / self.tracker / f"{seq}.txt"
+
+    def times_path(self, seq: str) -> Path:
+        if self.style == "got10k":
+            return self.root / self.tracker / seq / f"{seq}_time.txt"
+        return self.root / self.tracker / f"{seq}_time.txt"
+
+    def is_done(self, seq: str, n_frames: int) -> bool:
+        """Complete result file: exactly one line per frame."""
+        p = self.boxes_path(seq)
+        if not p.is_file():
+            return False
+        return len([ln for ln in p.read_text().splitlines() if ln.strip()]) == n_frames
+
+    def write(self, seq: str, boxes: np.ndarray, times: np.ndarray) -> None:
+        """Write both files atomically (temporary name, then rename)."""
+        bp, tp = self.boxes_path(seq), self.times_path(seq)
+        bp.parent.mkdir(parents=True, exist_ok=True)
+        for path, text in (
+            (tp, "".join(f"{t:.6f}\n" for t in times)),
+            (bp, "".join(",".join(f"{v:.4f}" for v in b) + "\n" for b in boxes)),
+        ):
+            tmp = path.with_name(f".{path.name}.tmp")
+            tmp.write_text(text)
+            os.replace(tmp, path)
+
+    def read(self, seq: str) -> tuple[np.ndarray, np.ndarray | None]:
+        """Boxes (T,4) and per-frame seconds (T,) if a time file exists; raises InputError if missing."""
+        from .datasets import read_ground_truth
+
+        p = self.boxes_path(seq)
+        if not p.is_file():
+            raise InputError(f"no result for sequence {seq!r} in {p.parent}")
+        boxes = read_ground_truth(p)
+        tp = self.times_path(seq)
+        times = np.loadtxt(tp, ndmin=1) if tp.is_file() else None
+        return boxes, times
+
+
+@dataclass
+class SequenceRun:
+    """What tracking one sequence produced (or why it failed)."""
+
+    name: str
+    boxes: np.ndarray | None = None
+    times: np.ndarray | None = None
+    error: str | None = None
+    skipped: bool = False
+
+
+def track_frames(tracker, frames: Iterable[Path], init_box) -> tuple[np.ndarray, np.ndarray]:
+    """Track through image files; the first row is the initial box (time: the init call)."""
+    boxes, times = [], []
+    for i, path in enumerate(frames):
+        frame = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if frame is None:
+            raise InputError(f"cannot read image {path}")
+        t0 = time.perf_counter()
+        if i == 0:
+            tracker.init(frame, init_box)
+            box = tuple(float(v) for v in init_box)
+        else:
+            box = tracker.update(frame).box
+        times.append(time.perf_counter() - t0)
+        boxes.append(box)
+    return np.array(boxes, dtype=np.float64).reshape(-1, 4), np.array(times)
+
+
+# One tracker per worker process, created once by the pool initializer.
+_WORKER: dict[str, object] = {}
+
+
+def _init_worker(onnx_dir: str, threads: int | None) -> None:
+    from .tracker import Tracker
+
+    _WORKER["tracker"] = Tracker(onnx_dir, threads=threads)
+
+
+def _run_one(job: tuple[str, list[str], tuple[float, ...], ResultLayout]) -> SequenceRun:
+    name, frames, init_box, layout = job
+    try:
+        boxes, times = track_frames(_WORKER["tracker"], [Path(f) for f in frames], init_box)
+        layout.write(name, boxes, times)
+        return SequenceRun(name, boxes, times)
+    except EttrackError as e:
+        return SequenceRun(name, error=str(e))
+    except (cv2.error, ValueError, OSError) as e:
+        return SequenceRun(name, error=f"{type(e).__name__}: {e}")
+
+
+def run_sequences(
+    onnx_dir: Path,
+    sequences: list,
+    layout: ResultLayout,
+    workers: int = 1,
+    threads: int | None = 1,
+    force: bool = False,
+) -> Iterator[SequenceRun]:
+    """Track every sequence not already done (unless ``force``); yields runs as they finish.
+
+    ``workers`` processes each hold one tracker with ``threads`` onnxruntime
+    threads (1 by default: processes, not threads, use the cores best here).
+    """
+    todo = []
+    for seq in sequences:
+        if not force and layout.is_done(seq.name, len(seq.frames)):
+            yield SequenceRun(seq.name, *layout.read(seq.name), skipped=True)
+            continue
+        todo.append((seq.name, [str(f) for f in seq.frames], tuple(float(v) for v in seq.init_box), layout))
+    if not todo:
+        return
+    if workers <= 1:
+        _init_worker(str(onnx_dir), threads)
+        for job in todo:
+            yield _run_one(job)
+        return
+    with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(str(onnx_dir), threads)) as pool:
+        for future in as_completed([pool.submit(_run_one, job) for job in todo]):
+            yield future.result()
