@@ -67,13 +67,12 @@ class Summary:
 
 
 def run_tracking(
-    onnx_dir: Path,
+    tracker: MultiTracker,
     source: FrameSource,
     boxes: list[tuple[float, ...]],
     output: Path | None,
     json_path: Path | None,
     video_path: Path | None,
-    threads: int | None,
     max_frames: int | None,
     progress: bool,
     summary: Summary,
@@ -82,7 +81,6 @@ def run_tracking(
 
     ``summary`` is updated in place frame by frame, so it stays right when Ctrl-C cuts the run short.
     """
-    tracker = MultiTracker(onnx_dir, threads=threads)
     scores: list[float] | None
     with contextlib.ExitStack() as stack:
         boxes_out = stack.enter_context(BoxWriter(output, len(boxes))) if output else None
@@ -141,11 +139,13 @@ def _silence_opencv() -> None:
               help="JSON Lines, one record per frame: frame, boxes, scores, time_ms.")
 @click.option("--output-video", type=click.Path(path_type=Path), help="Annotated video (.mp4 or .avi).")
 @click.option("--threads", type=click.IntRange(min=1), default=None, help="onnxruntime threads (default: onnxruntime's choice).")
+@click.option("--precision", type=click.Choice(["fp32", "int8"]), default="fp32", show_default=True,
+              help="Graph variant: int8 needs an export made with ettrack-export --int8.")
 @click.option("--max-frames", type=click.IntRange(min=1), default=None, help="Stop after this many frames.")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
 def main(onnx_dir: Path, input_spec: str, bboxes: tuple[str, ...], init_file: Path | None,
          output: Path | None, json_path: Path | None, output_video: Path | None,
-         threads: int | None, max_frames: int | None, no_progress: bool) -> None:
+         threads: int | None, precision: str, max_frames: int | None, no_progress: bool) -> None:
     """Track the object(s) in INPUT: a video file, an image folder (or an OTB sequence folder), or a camera index."""
     _silence_opencv()
     summary = Summary()
@@ -155,8 +155,8 @@ def main(onnx_dir: Path, input_spec: str, bboxes: tuple[str, ...], init_file: Pa
         source = open_source(input_spec)  # first, so a bad INPUT is reported as such
         boxes = initial_boxes(input_spec, bboxes, init_file)
         boxes = [validate_box(b, *source.frame_size) for b in boxes]
-        run_tracking(onnx_dir, source, boxes, output, json_path, output_video,
-                     threads, max_frames, not no_progress, summary)
+        tracker = MultiTracker(onnx_dir, threads=threads, precision=precision)
+        run_tracking(tracker, source, boxes, output, json_path, output_video, max_frames, not no_progress, summary)
     except EttrackError as e:
         click.echo(f"ettrack-track: error: {e}", err=True)
         sys.exit(e.exit_code)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -85,13 +85,24 @@ class Manifest:
     stride: int
     params: TrackerParams
     raw: dict[str, Any]
+    # precision -> (template, search); "fp32" is always there (the top-level "graphs")
+    variants: dict[str, tuple[GraphSpec, GraphSpec]] = field(default_factory=dict)
 
     def score_size(self, search_size: int) -> int:
         return self.params.score_size(search_size)
 
+    def graphs_for(self, precision: str) -> tuple[GraphSpec, GraphSpec]:
+        if precision not in self.variants:
+            raise ModelFileError(
+                f"this export has no {precision!r} graphs (available: {', '.join(sorted(self.variants))}); "
+                "ettrack-export --int8 adds the int8 variant"
+            )
+        return self.variants[precision]
 
-def load_manifest(onnx_dir: str | Path, verify_files: bool = True) -> Manifest:
-    """Read and check ``onnx_dir/manifest.json``; with ``verify_files`` also the graphs' checksums."""
+
+def load_manifest(onnx_dir: str | Path, verify_files: bool = True, precision: str = "fp32") -> Manifest:
+    """Read and check ``onnx_dir/manifest.json``; with ``verify_files`` also the checksums of the
+    graphs of ``precision`` (the variant that will be loaded)."""
     onnx_dir = Path(onnx_dir)
     if not onnx_dir.is_dir():
         raise ModelFileError(f"ONNX folder not found: {onnx_dir}")
@@ -120,12 +131,15 @@ def load_manifest(onnx_dir: str | Path, verify_files: bool = True) -> Manifest:
             params=params,
             raw=raw,
         )
+        manifest.variants["fp32"] = (manifest.template, manifest.search)
+        for name, v in raw.get("variants", {}).items():
+            manifest.variants[name] = (GraphSpec.from_dict(v["template"]), GraphSpec.from_dict(v["search"]))
     except (KeyError, TypeError, ValueError, AttributeError) as e:
         raise ModelFileError(f"manifest {path} is missing or has a malformed entry: {e!r}") from None
     if manifest.color not in ("bgr", "rgb"):
         raise ModelFileError(f"{path}: unknown pixel colour order {manifest.color!r}")
     if verify_files:
-        for role, spec in (("template", manifest.template), ("search", manifest.search)):
+        for role, spec in zip(("template", "search"), manifest.graphs_for(precision)):
             f = onnx_dir / spec.file
             if not f.is_file():
                 raise ModelFileError(f"{role} graph missing: {f}")

@@ -93,15 +93,23 @@ class GraphPair:
     manifest: Manifest
     template: ort.InferenceSession
     search: ort.InferenceSession
+    precision: str = "fp32"
 
     @classmethod
-    def load(cls, onnx_dir: str | os.PathLike, config: SessionConfig | None = None) -> "GraphPair":
+    def load(
+        cls, onnx_dir: str | os.PathLike, config: SessionConfig | None = None, precision: str = "fp32"
+    ) -> "GraphPair":
         onnx_dir = Path(onnx_dir)
-        manifest = load_manifest(onnx_dir)
+        manifest = load_manifest(onnx_dir, precision=precision)
+        t_spec, s_spec = manifest.graphs_for(precision)
         options = (config or SessionConfig()).options()
-        t = _open(onnx_dir / manifest.template.file, manifest.template, "template", options, manifest.export_id)
-        s = _open(onnx_dir / manifest.search.file, manifest.search, "search", options, manifest.export_id)
-        return cls(manifest, t, s)
+        t = _open(onnx_dir / t_spec.file, t_spec, "template", options, manifest.export_id)
+        s = _open(onnx_dir / s_spec.file, s_spec, "search", options, manifest.export_id)
+        return cls(manifest, t, s, precision)
+
+    @property
+    def specs(self) -> tuple[GraphSpec, GraphSpec]:
+        return self.manifest.graphs_for(self.precision)
 
     @property
     def params(self):
@@ -114,13 +122,13 @@ class GraphPair:
 
     def template_features(self, crops: np.ndarray) -> np.ndarray:
         """(N,127,127,3) uint8 crops -> (N,96,8,8) float32 features."""
-        spec = self.manifest.template
+        spec = self.specs[0]
         (out,) = self.template.run([spec.outputs[0].name], {spec.inputs[0].name: crops})
         return out
 
     def search_maps(self, features: np.ndarray, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Features (N,96,8,8) + (N,S,S,3) uint8 crops -> cls (N,1,s,s), reg (N,4,s,s)."""
-        spec = self.manifest.search
+        spec = self.specs[1]
         names = [o.name for o in spec.outputs]
         cls_, reg = self.search.run(names, {spec.inputs[0].name: features, spec.inputs[1].name: crops})
         return cls_, reg

@@ -69,13 +69,14 @@ class MultiTracker:
         color: str = "bgr",
         session: SessionConfig | None = None,
         backend: Backend | None = None,
+        precision: str = "fp32",
     ) -> None:
         if color not in ("bgr", "rgb"):
             raise ValueError(f"color must be 'bgr' or 'rgb', got {color!r}")
         if backend is None:
             if onnx_dir is None:
                 raise ValueError("give onnx_dir (an ettrack-export folder) or a backend")
-            backend = GraphPair.load(onnx_dir, session or SessionConfig(threads=threads))
+            backend = GraphPair.load(onnx_dir, session or SessionConfig(threads=threads), precision=precision)
         self.graphs = backend
         self.params = backend.params
         self.color = color
@@ -173,8 +174,11 @@ class Tracker:
         color: str = "bgr",
         session: SessionConfig | None = None,
         backend: Backend | None = None,
+        precision: str = "fp32",
     ) -> None:
-        self._multi = MultiTracker(onnx_dir, threads=threads, color=color, session=session, backend=backend)
+        self._multi = MultiTracker(
+            onnx_dir, threads=threads, color=color, session=session, backend=backend, precision=precision
+        )
 
     @property
     def instance_size(self) -> int:
