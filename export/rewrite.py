@@ -16,6 +16,8 @@ All rewritten modules read the model's own parameters: nothing is copied by hand
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -74,33 +76,48 @@ class PixelNormalise(nn.Module):
 class BatchedExemplarTransformer(nn.Module):
     """Same function as :class:`ExemplarTransformer`, with N left symbolic.
 
-    Depthwise: one static depthwise conv with E outputs per channel (weights
-    = the E exemplar kernels, dw_bn's scale folded in), weighted by the
-    attention and summed over E. Pointwise: the per-sample kernel a @ V_pw
-    (pw_bn's scale folded in) applied as a batched MatMul over H*W.
+    Depthwise: E static depthwise convs (one per exemplar kernel, dw_bn's
+    scale folded in), weighted by the attention and summed; E separate
+    depthwise convs rather than one conv with E outputs per group, because
+    onnxruntime runs plain depthwise convs in its fast NCHWc kernels (measured:
+    see the notes in README.md). Pointwise: the per-sample kernel a @ V_pw
+    (pw_bn's scale folded in) applied as a batched MatMul over H*W. The 1 /
+    (sqrt(hidden) * temperature) of the attention is folded into K.
+
+    The folded tensors are derived from the layer's parameters when the
+    wrapper is built (export time); the layer itself is not modified.
     """
 
     def __init__(self, layer: ExemplarTransformer) -> None:
         super().__init__()
         self.layer = layer
+        c, e, k = layer.channels, layer.exemplars, layer.kernel
+        with torch.no_grad():
+            dw_scale, dw_shift = bn_scale_shift(layer.dw_bn)
+            pw_scale, pw_shift = bn_scale_shift(layer.pw_bn)
+            v_dw = layer.V_dw.reshape(e, c, 1, k, k) * dw_scale.view(1, c, 1, 1, 1)
+            v_pw = layer.V_pw.reshape(e, c, c) * pw_scale.view(1, c, 1)
+            keys = layer.K / (math.sqrt(layer.hidden) * layer.temperature)
+        self.register_buffer("keys_t", keys.t().contiguous())
+        self.register_buffer("dw_kernels", v_dw.contiguous())  # (E, C, 1, k, k)
+        self.register_buffer("dw_shift", dw_shift.view(1, c, 1, 1).contiguous())
+        self.register_buffer("pw_kernels", v_pw.reshape(e, c * c).contiguous())
+        self.register_buffer("pw_shift", pw_shift.view(1, c, 1).contiguous())
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         layer = self.layer
         n, c, h, w = x.shape
-        e, k = layer.exemplars, layer.kernel
-        a = layer.attention(x)  # (N, E)
+        k = layer.kernel
+        a = torch.softmax(layer.average_pooler(x) @ self.keys_t, dim=-1)  # (N, E)
 
-        dw_scale, dw_shift = bn_scale_shift(layer.dw_bn)
-        v_dw = layer.V_dw.reshape(e, c, k, k) * dw_scale.view(1, c, 1, 1)
-        dw_weight = v_dw.permute(1, 0, 2, 3).reshape(c * e, 1, k, k)  # group c holds its E kernels
-        y = F.conv2d(x, dw_weight, padding=k // 2, groups=c).reshape(n, c, e, h, w)
-        y = (y * a.reshape(n, 1, e, 1, 1)).sum(2) + dw_shift.view(1, c, 1, 1)
-        y = layer.se(F.relu(y))
+        y = None
+        for e in range(layer.exemplars):
+            term = F.conv2d(x, self.dw_kernels[e], padding=k // 2, groups=c) * a[:, e].reshape(n, 1, 1, 1)
+            y = term if y is None else y + term
+        y = layer.se(F.relu(y + self.dw_shift))
 
-        pw_scale, pw_shift = bn_scale_shift(layer.pw_bn)
-        v_pw = layer.V_pw.reshape(e, c, c) * pw_scale.view(1, c, 1)
-        pw_kernel = (a @ v_pw.reshape(e, c * c)).reshape(n, c, c)
-        y = torch.matmul(pw_kernel, y.reshape(n, c, h * w)) + pw_shift.view(1, c, 1)
+        pw_kernel = (a @ self.pw_kernels).reshape(n, c, c)
+        y = torch.matmul(pw_kernel, y.reshape(n, c, h * w)) + self.pw_shift
         y = F.relu(y).reshape(n, c, h, w) + x
         return layer.token_mixer(y)
 
