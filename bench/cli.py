@@ -10,6 +10,7 @@ and reg on the clip's real crops; per-frame IoU of the tracked boxes).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from dataclasses import dataclass
@@ -36,7 +37,7 @@ class Plan:
 
     @classmethod
     def quick(cls) -> "Plan":
-        return cls(repeats=8, clip_frames=25, batch_sizes=(1, 4), batch_frames=4)
+        return cls(repeats=6, clip_frames=16, batch_sizes=(1, 4), batch_frames=3)
 
     @classmethod
     def full(cls) -> "Plan":
@@ -140,7 +141,7 @@ def run_bench(onnx_dir: Path, checkpoint: Path | None, clip_path: Path, plan: Pl
     try:
         from .roofline import matmul_gflops
 
-        rates = {t: matmul_gflops(t) for t in plan.threads}
+        rates = {t: matmul_gflops(t, repeats=max(3, plan.repeats // 4)) for t in plan.threads}
         result["roofline"] = {str(t): v for t, v in rates.items()}
     except ImportError:
         result["notes"].append("roofline skipped: building the MatMul probe needs the onnx package (export extra)")
@@ -210,9 +211,10 @@ def _parse_peers(values: tuple[str, ...]) -> dict[str, Path]:
 @click.option("--json", "json_path", type=click.Path(path_type=Path), help="Write every figure here.")
 @click.option("--markdown", "md_path", type=click.Path(path_type=Path), help="Write the table here too.")
 @click.option("--soak", "soak_frames", type=click.IntRange(min=1), help="Also run N frames through one tracker and report memory.")
+@click.option("--threads", "threads_csv", default="1,2", show_default=True, help="Thread counts to run, comma separated.")
 @click.option("--peer", "peer_specs", multiple=True, help="nanotrack=DIR or vittrack=FILE: OpenCV's trackers on the same clip.")
 def main(onnx_dir: Path, checkpoint: Path | None, clip: Path | None, quick: bool, json_path: Path | None,
-         md_path: Path | None, soak_frames: int | None, peer_specs: tuple[str, ...]) -> None:
+         md_path: Path | None, soak_frames: int | None, threads_csv: str, peer_specs: tuple[str, ...]) -> None:
     """Benchmark PyTorch vs the ONNX variants: parity and speed, side by side."""
     try:
         peers = _parse_peers(peer_specs)
@@ -221,7 +223,13 @@ def main(onnx_dir: Path, checkpoint: Path | None, clip: Path | None, quick: bool
         clip_path = clip or default_clip()
         if not clip_path.exists():
             raise InputError(f"clip not found: {clip_path}")
-        plan = Plan.quick() if quick else Plan.full()
+        try:
+            threads = tuple(int(t) for t in threads_csv.split(","))
+        except ValueError:
+            raise InputError(f"--threads takes numbers like 1,2, got {threads_csv!r}") from None
+        if not threads or min(threads) < 1:
+            raise InputError(f"--threads takes positive numbers, got {threads_csv!r}")
+        plan = dataclasses.replace(Plan.quick() if quick else Plan.full(), threads=threads)
         result = run_bench(onnx_dir, checkpoint, clip_path, plan, "quick" if quick else "full", peers, soak_frames,
                            lambda m: click.echo(m, err=True))
     except (EttrackError, ValueError) as e:

@@ -188,6 +188,8 @@ def soak(tracker: Tracker, clip: Clip, frames: int, warmup: int = 50) -> dict[st
 
 def peer_fps(kind: str, path: Path, clip: Clip, frames: int | None = None) -> dict[str, float]:
     """OpenCV's own trackers on the same in-memory clip: NanoTrack (a folder with its two graphs) or VitTrack."""
+    if hasattr(cv2, "utils") and hasattr(cv2.utils, "logging"):
+        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
     if kind == "nanotrack":
         p = cv2.TrackerNano_Params()
         p.backbone = str(path / "nanotrack_backbone_sim.onnx")

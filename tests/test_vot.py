@@ -1,0 +1,450 @@
+"""``ettrack-vot``: TraX server for the VOT toolkit.
+
+Fast tests: region and image conversions (on stand-ins, and on real ``trax``
+objects where vot-trax is installed), the request loop against a scripted
+server, and the error exits (bad --onnx, no vot-trax) in a real process.
+Slow tests: the real toolkit (vot-toolkit 0.9.0) runs ``vot test ettrack`` on
+its generated dummy sequence against the exported fixture graphs, and its
+Python runtime starts the tracker on a rectangle, a polygon and a mask.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import cv2
+import numpy as np
+import pytest
+
+from ettrack.runtime.errors import InputError
+from ettrack.runtime.tracker import TrackResult
+from ettrack.runtime.vot import (
+    EXIT_PROTOCOL,
+    ProtocolError,
+    confidence,
+    image_to_frame,
+    mask_to_box,
+    memory_to_frame,
+    region_to_box,
+    serve,
+)
+
+BIN = Path(sys.executable).parent
+ETTRACK_VOT = BIN / "ettrack-vot"
+VOT = BIN / "vot"
+SUCCESS = "Test concluded successfuly"  # the toolkit's own spelling (vot/tracker/tests.py)
+
+
+def have_trax() -> bool:
+    try:
+        import trax  # noqa: F401
+    except (ImportError, OSError):
+        return False
+    return True
+
+
+needs_trax = pytest.mark.skipif(not have_trax(), reason="vot-trax (module trax) is not installed")
+
+
+# -- stand-ins for TraX objects (vot-trax 4: Region.type is a property, Image.type a method) -------
+
+
+class FakeRectangle:
+    type = "rectangle"
+
+    def __init__(self, x, y, w, h):
+        self._b = (x, y, w, h)
+
+    def bounds(self):
+        return self._b
+
+
+class FakePolygon:
+    type = "polygon"
+
+    def __init__(self, points):
+        self._points = points
+
+    def __iter__(self):
+        return iter(self._points)
+
+
+class FakeMask:
+    type = "mask"
+
+    def __init__(self, mask, offset=(0, 0)):
+        self._mask, self._offset = mask, offset
+
+    def array(self):
+        return self._mask
+
+    def offset(self):
+        return self._offset
+
+
+class FakeSpecial:
+    type = "special"
+
+
+class FakePathImage:
+    def __init__(self, path):
+        self._path = str(path)
+
+    def type(self):
+        return "path"
+
+    def path(self):
+        return self._path
+
+
+# -- region conversions -----------------------------------------------------------------------------
+
+
+def test_rectangle_is_kept():
+    assert region_to_box(FakeRectangle(10.5, 20, 30, 40.25)) == (10.5, 20.0, 30.0, 40.25)
+
+
+def test_polygon_becomes_its_bounding_box():
+    rotated = [(50.0, 10.0), (90.0, 50.0), (50.0, 90.0), (10.0, 50.0)]
+    assert region_to_box(FakePolygon(rotated)) == (10.0, 10.0, 80.0, 80.0)
+    axis_aligned = [(397.0, 183.0), (497.0, 183.0), (497.0, 296.0), (397.0, 296.0)]
+    assert region_to_box(FakePolygon(axis_aligned)) == (397.0, 183.0, 100.0, 113.0)
+
+
+def test_mask_becomes_its_pixel_bounding_box():
+    mask = np.zeros((40, 50), np.uint8)
+    mask[5:15, 7:27] = 1  # rows 5..14, columns 7..26
+    assert mask_to_box(mask) == (7.0, 5.0, 20.0, 10.0)
+    assert region_to_box(FakeMask(mask, offset=(100, 200))) == (107.0, 205.0, 20.0, 10.0)
+
+
+def test_unusable_regions():
+    with pytest.raises(InputError, match="empty mask"):
+        region_to_box(FakeMask(np.zeros((4, 4), np.uint8)))
+    with pytest.raises(InputError, match="special region"):
+        region_to_box(FakeSpecial())
+    with pytest.raises(InputError, match="polygon"):
+        region_to_box(FakePolygon([(0.0, 0.0), (1.0, 1.0)]))
+
+
+@needs_trax
+def test_real_trax_regions():
+    import trax
+
+    assert region_to_box(trax.Rectangle.create(397, 183, 100, 113)) == (397.0, 183.0, 100.0, 113.0)
+    poly = trax.Polygon.create([(50.0, 10.0), (90.0, 50.0), (50.0, 90.0), (10.0, 50.0)])
+    assert region_to_box(poly) == (10.0, 10.0, 80.0, 80.0)
+    mask = np.zeros((30, 40), np.uint8)
+    mask[3:13, 4:24] = 1
+    assert region_to_box(trax.Mask.create(mask, x=100, y=200)) == (104.0, 203.0, 20.0, 10.0)
+
+
+# -- image conversions ------------------------------------------------------------------------------
+
+
+def _bgr_image() -> np.ndarray:
+    img = np.zeros((24, 32, 3), np.uint8)
+    img[..., 0], img[..., 1], img[..., 2] = 10, 120, 250  # B, G, R
+    return img
+
+
+def test_path_image(tmp_path):
+    path = tmp_path / "f.png"
+    cv2.imwrite(str(path), _bgr_image())
+    np.testing.assert_array_equal(image_to_frame(FakePathImage(path)), _bgr_image())
+    with pytest.raises(InputError, match="does not exist"):
+        image_to_frame(FakePathImage(tmp_path / "missing.jpg"))
+    (tmp_path / "junk.jpg").write_bytes(b"not an image")
+    with pytest.raises(InputError, match="not a readable image"):
+        image_to_frame(FakePathImage(tmp_path / "junk.jpg"))
+
+
+def test_memory_images_are_rgb():
+    bgr = _bgr_image()
+    np.testing.assert_array_equal(memory_to_frame(bgr[..., ::-1]), bgr)
+    gray16 = np.full((5, 6, 1), 0xAB00, np.uint16)
+    out = memory_to_frame(gray16)
+    assert out.shape == (5, 6) and out.dtype == np.uint8 and int(out[0, 0]) == 0xAB
+
+
+@needs_trax
+def test_real_trax_images(tmp_path):
+    import trax
+
+    bgr = _bgr_image()
+    path = tmp_path / "f.png"
+    cv2.imwrite(str(path), bgr)
+    np.testing.assert_array_equal(image_to_frame(trax.FileImage.create(str(path))), bgr)
+    np.testing.assert_array_equal(image_to_frame(trax.BufferImage.create(path.read_bytes())), bgr)
+    np.testing.assert_array_equal(image_to_frame(trax.MemoryImage.create(bgr[..., ::-1].copy())), bgr)
+
+
+def test_confidence_is_finite_and_bounded():
+    assert confidence(0.25) == 0.25
+    assert confidence(float("nan")) == 0.0
+    assert confidence(1.5) == 1.0
+
+
+# -- the request loop, against a scripted server ----------------------------------------------------
+
+
+class FakeTraxModule:
+    class TraxException(Exception):
+        pass
+
+    class Rectangle:
+        @staticmethod
+        def create(x, y, w, h):
+            return FakeRectangle(x, y, w, h)
+
+
+class ScriptedServer:
+    def __init__(self, requests):
+        self._requests = list(requests)
+        self.replies = []
+
+    def wait(self):
+        if not self._requests:
+            raise FakeTraxModule.TraxException("no more requests")
+        return self._requests.pop(0)
+
+    def status(self, objects, properties=None):
+        self.replies.append(objects)
+
+
+class StubTracker:
+    def __init__(self, scores=(0.5,)):
+        self.inits = []
+        self._scores = list(scores)
+        self._n = 0
+
+    def init(self, frame, box):
+        self.inits.append((frame.shape, box))
+        self._n = 0
+
+    def update(self, frame):
+        self._n += 1
+        return TrackResult((1.0 * self._n, 2.0, 3.0, 4.0), self._scores[(self._n - 1) % len(self._scores)])
+
+
+def _request(kind, image=None, objects=None):
+    return SimpleNamespace(type=kind, image=image, objects=objects, properties={})
+
+
+@pytest.fixture
+def frame_path(tmp_path):
+    path = tmp_path / "f.png"
+    cv2.imwrite(str(path), _bgr_image())
+    return {"color": FakePathImage(path)}
+
+
+def test_serve_initialize_frames_quit(frame_path):
+    poly = FakePolygon([(5.0, 6.0), (15.0, 6.0), (15.0, 16.0), (5.0, 16.0)])
+    server = ScriptedServer([
+        _request("initialize", frame_path, [(poly, {})]),
+        _request("frame", frame_path),
+        _request("frame", frame_path, []),
+        _request("initialize", frame_path, [(FakeRectangle(1, 1, 4, 4), {})]),  # re-initialisation
+        _request("frame", frame_path),
+        _request("quit"),
+    ])
+    tracker = StubTracker(scores=(0.75, float("nan")))
+    assert serve(server, tracker, FakeTraxModule) == 3
+    assert tracker.inits == [((24, 32, 3), (5.0, 6.0, 10.0, 10.0)), ((24, 32, 3), (1.0, 1.0, 4.0, 4.0))]
+    assert server.replies[0] == [(poly, {})]  # initialize is answered with the region given
+    (rect, props), = server.replies[1]
+    assert rect.bounds() == (1.0, 2.0, 3.0, 4.0) and props == {"confidence": 0.75}
+    assert server.replies[2][0][1] == {"confidence": 0.0}  # a NaN score is reported as 0
+    assert len(server.replies) == 5
+
+
+@pytest.mark.parametrize("requests, match", [
+    ([_request("frame", None)], "before initialize"),
+    ([_request("initialize", {"color": None}, [])], "0 objects"),
+    ([_request("initialize", {"color": None}, [(FakeRectangle(0, 0, 1, 1), {})] * 2)], "2 objects"),
+    ([_request("initialize", {"depth": None}, [(FakeRectangle(0, 0, 1, 1), {})])], "no color image"),
+    ([], "TraX session broke"),
+])
+def test_serve_protocol_errors(requests, match):
+    with pytest.raises(ProtocolError, match=match) as info:
+        serve(ScriptedServer(requests), StubTracker(), FakeTraxModule)
+    assert info.value.exit_code == EXIT_PROTOCOL
+
+
+def test_serve_new_objects_mid_sequence(frame_path):
+    server = ScriptedServer([
+        _request("initialize", frame_path, [(FakeRectangle(1, 1, 4, 4), {})]),
+        _request("frame", frame_path, [(FakeRectangle(2, 2, 4, 4), {})]),
+    ])
+    with pytest.raises(ProtocolError, match="new objects"):
+        serve(server, StubTracker(), FakeTraxModule)
+
+
+def test_serve_unreadable_image(tmp_path):
+    server = ScriptedServer([
+        _request("initialize", {"color": FakePathImage(tmp_path / "nope.jpg")}, [(FakeRectangle(1, 1, 4, 4), {})]),
+    ])
+    with pytest.raises(InputError, match="does not exist"):
+        serve(server, StubTracker(), FakeTraxModule)
+
+
+# -- the command's error exits, in a real process ----------------------------------------------------
+
+
+def _run(args, **kwargs) -> subprocess.CompletedProcess:
+    return subprocess.run(args, stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=120, **kwargs)
+
+
+def test_script_is_installed():
+    assert ETTRACK_VOT.is_file(), f"{ETTRACK_VOT} missing: run `pip install --no-deps -e .`"
+
+
+def test_bad_onnx_folder_exits_2_without_traceback(tmp_path):
+    proc = _run([str(ETTRACK_VOT), "--onnx", str(tmp_path / "no_such_export")])
+    assert proc.returncode == 2, proc
+    assert "Traceback" not in proc.stderr + proc.stdout
+    assert proc.stderr.startswith("ettrack-vot: error: "), proc.stderr
+    assert proc.stdout == ""  # nothing on the TraX channel: the server never started
+    if have_trax():
+        assert str(tmp_path / "no_such_export") in proc.stderr
+
+
+def test_broken_session_exits_3(ref_export):
+    if not have_trax():
+        pytest.skip("vot-trax (module trax) is not installed")
+    proc = _run([str(ETTRACK_VOT), "--onnx", str(ref_export), "--threads", "1"])  # stdin is empty: no client
+    assert proc.returncode == EXIT_PROTOCOL, proc
+    assert "Traceback" not in proc.stderr
+    assert "ettrack-vot: error: the TraX session broke" in proc.stderr
+    assert proc.stdout.startswith("@@TRAX:hello")
+
+
+BLOCK_TRAX = r"""
+import importlib.abc, sys
+
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] == "trax":
+            raise ImportError(f"No module named {name!r}")
+        return None
+
+sys.meta_path.insert(0, Block())
+import ettrack.runtime, ettrack.runtime.vot
+assert "trax" not in sys.modules, "importing the runtime must not import trax"
+sys.argv = ["ettrack-vot", "--onnx", sys.argv[1]]
+ettrack.runtime.vot.main()
+"""
+
+
+def test_missing_trax_exits_2_with_install_hint(tmp_path):
+    proc = _run([sys.executable, "-c", BLOCK_TRAX, str(tmp_path)])
+    assert proc.returncode == 2, proc
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr.startswith("ettrack-vot: error: the TraX bindings are not installed"), proc.stderr
+    assert "ettrack[vot]" in proc.stderr
+
+
+# -- the real VOT toolkit -----------------------------------------------------------------------------
+
+
+def _toolkit():
+    try:
+        import vot.tracker.trax  # noqa: F401  (vot-toolkit with its TraX runtime; not PyPI's unrelated 'vot')
+    except Exception as exc:  # ImportError, or the toolkit failing at import (e.g. a wrong attributee)
+        pytest.skip(f"the VOT toolkit cannot be imported: {exc!r}")
+    if not VOT.is_file():
+        pytest.skip(f"{VOT} not found")
+
+
+def write_workspace(workspace: Path, onnx_dir: Path) -> Path:
+    """A workspace whose trackers.ini runs ettrack-vot on ``onnx_dir`` over TraX."""
+    workspace.mkdir(parents=True, exist_ok=True)
+    command = shlex.join([str(ETTRACK_VOT), "--onnx", str(onnx_dir), "--threads", "1"])
+    ini = workspace / "trackers.ini"
+    ini.write_text(
+        "[ettrack]\n"
+        "label = E.T.Track (ONNX)\n"
+        "protocol = trax\n"
+        f"command = {command}\n"
+        "timeout = 60\n"
+    )
+    return ini
+
+
+def _toolkit_env(tmp: Path) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("VOT_", "TRAX"))}
+    env["TMPDIR"] = str(tmp)  # the toolkit's dummy sequence and tracker workdirs go here
+    env["MPLBACKEND"] = "Agg"
+    return env
+
+
+@pytest.mark.slow
+def test_vot_test_runs_the_dummy_sequence(ref_export, tmp_path):
+    _toolkit()
+    workspace = tmp_path / "workspace"
+    write_workspace(workspace, ref_export)
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    proc = subprocess.run([str(VOT), "test", "ettrack"], cwd=workspace, env=_toolkit_env(tmp),
+                          stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=300)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out
+    assert SUCCESS in out, out
+    assert "Error during tracker execution" not in out and "Traceback" not in out, out
+    assert "Unable to connect" not in out, out
+    # The toolkit logs the protocol: one state per frame (50-frame dummy), each frame's with a confidence.
+    states = re.findall(r"^@@TRAX:state (.*)$", out, re.M)
+    assert len(states) == 50, out
+    scores = [float(m) for m in re.findall(r'"confidence=([^"]+)"', "\n".join(states))]
+    assert len(scores) == 49 and all(0.0 <= s <= 1.0 for s in scores), states
+
+
+@pytest.mark.slow
+def test_toolkit_runtime_rectangle_polygon_mask(ref_export, tmp_path, monkeypatch):
+    """The toolkit's own TraX runtime: the same track from a rectangle, its polygon and its mask."""
+    _toolkit()
+    import tempfile
+
+    from vot.dataset.dummy import generate_dummy
+    from vot.region import Mask, Polygon, Rectangle
+    from vot.tracker import ObjectStatus, Registry
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    for key in [k for k in os.environ if k.startswith(("VOT_", "TRAX"))]:
+        monkeypatch.delenv(key)
+    ini = write_workspace(tmp_path / "workspace", ref_export)
+    tracker = Registry([str(ini.parent)])["ettrack"]
+    sequence = generate_dummy(6)
+    first = sequence.frame(0)
+    gt = sequence.groundtruth(0)
+    x, y, w, h = gt.x, gt.y, gt.width, gt.height
+    mask = np.zeros((sequence.size[1], sequence.size[0]), np.uint8)
+    mask[int(y):int(y + h), int(x):int(x + w)] = 1
+    inits = {
+        "rectangle": Rectangle(x, y, w, h),
+        "polygon": Polygon([(x, y), (x + w, y), (x + w, y + h), (x, y + h)]),
+        "mask": Mask(mask),
+    }
+    tracks = {}
+    with tracker.runtime(log=False) as runtime:
+        for name, region in inits.items():  # one tracker process, re-initialised per region
+            states, _ = runtime.initialize(first, [ObjectStatus(region, {})])
+            assert len(states) == 1
+            track = []
+            for i in range(1, len(sequence)):
+                states, _ = runtime.update(sequence.frame(i), [])
+                (state,) = states
+                assert isinstance(state.region, Rectangle)
+                score = float(state.properties["confidence"])
+                assert 0.0 <= score <= 1.0 and math.isfinite(score)
+                track.append((state.region.x, state.region.y, state.region.width, state.region.height, score))
+            tracks[name] = track
+    np.testing.assert_allclose(tracks["polygon"], tracks["rectangle"], atol=1e-3)
+    np.testing.assert_allclose(tracks["mask"], tracks["rectangle"], atol=1e-3)
