@@ -12,7 +12,7 @@ setup: $(STAMP)
 # torch is pinned through constraints.txt (the CPU build on these machines' disk), not in pyproject.toml.
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet -c constraints.txt -e '.[export,dev,vot]'
+	$(PY) -m pip install --quiet -c constraints.txt -e '.[export,dev,plot,vot]'
 	touch $(STAMP)
 
 demo: setup

@@ -1,0 +1,156 @@
+"""The evaluation report: summary and per-sequence tables (Markdown + JSON) and the papers' plots.
+
+Plots need matplotlib (``pip install 'ettrack[plot]'``); without it the tables
+are still written and the report says the plots were skipped.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .metrics import NORM_PRECISION_THRESHOLDS, PRECISION_THRESHOLDS, SUCCESS_THRESHOLDS, SequenceScores, aggregate
+
+
+@dataclass
+class TrackerScores:
+    """One tracker's evaluation over a dataset."""
+
+    name: str
+    scores: list[SequenceScores]
+    fps: float | None
+    missing: list[str] = field(default_factory=list)  # sequences without a usable result
+
+    def summary(self) -> dict:
+        out = aggregate(self.scores) if self.scores else {"n_sequences": 0}
+        out["fps"] = self.fps
+        out["missing"] = self.missing
+        return out
+
+
+def _fmt(v: float | None, pct: bool = True) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "n/a"
+    return f"{100 * v:.1f}" if pct else f"{v:.1f}"
+
+
+def attribute_table(trackers: list[TrackerScores], tags: dict[str, list[str]]) -> list[dict]:
+    """AUC per sequence-level attribute (OTB/LaSOT style), one row per attribute."""
+    all_tags = sorted({t for ts in tags.values() for t in ts})
+    rows = []
+    for tag in all_tags:
+        row: dict = {"attribute": tag, "sequences": sum(tag in ts for ts in tags.values())}
+        for tr in trackers:
+            vals = [s.auc for s in tr.scores if tag in tags.get(s.name, []) and s.evaluable]
+            row[tr.name] = float(np.mean(vals)) if vals else None
+        rows.append(row)
+    return rows
+
+
+def write_report(out_dir: Path, dataset: str, trackers: list[TrackerScores], failures: list[tuple[str, str]],
+                 tags: dict[str, list[str]] | None = None) -> dict:
+    """Write summary.{md,json}, per_sequence.{md,json}, success.png and precision.png into ``out_dir``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    summaries = {t.name: t.summary() for t in trackers}
+    mode = next((s.get("mode") for s in summaries.values() if "mode" in s), "pysot")
+    lines = [f"# {dataset}: one-pass evaluation ({mode} conventions)", ""]
+    if mode == "got10k":
+        lines += ["| tracker | AO | SR0.5 | SR0.75 | FPS | sequences |", "|---|---|---|---|---|---|"]
+        for name, s in summaries.items():
+            lines.append(f"| {name} | {_fmt(s.get('ao'))} | {_fmt(s.get('sr50'))} | {_fmt(s.get('sr75'))} | "
+                         f"{_fmt(s['fps'], pct=False)} | {s['n_sequences']} |")
+    else:
+        lines += ["| tracker | success AUC | precision@20px | norm. precision@0.2 | FPS | sequences |",
+                  "|---|---|---|---|---|---|"]
+        for name, s in summaries.items():
+            lines.append(f"| {name} | {_fmt(s.get('auc'))} | {_fmt(s.get('precision'))} | "
+                         f"{_fmt(s.get('norm_precision'))} | {_fmt(s['fps'], pct=False)} | {s['n_sequences']} |")
+    lines.append("")
+    lines.append("Figures in percent. FPS: frames / tracking seconds from the result time files (n/a without them).")
+    for name, s in summaries.items():
+        if s["missing"]:
+            lines.append(f"\n{name}: no result for {len(s['missing'])} sequence(s): {', '.join(s['missing'])}")
+    if failures:
+        lines.append("\n## Failed sequences\n")
+        lines += [f"* {name}: {reason}" for name, reason in failures]
+    attr_rows = attribute_table(trackers, tags or {}) if tags and any(tags.values()) else []
+    if attr_rows:
+        lines += ["\n## Success AUC per attribute\n",
+                  "| attribute | sequences | " + " | ".join(t.name for t in trackers) + " |",
+                  "|---|---|" + "---|" * len(trackers)]
+        for r in attr_rows:
+            lines.append(f"| {r['attribute']} | {r['sequences']} | " + " | ".join(_fmt(r[t.name]) for t in trackers) + " |")
+
+    per_seq = {t.name: [s.summary() for s in t.scores] for t in trackers}
+    seq_lines = ["# Per-sequence results", "", "| sequence | " + " | ".join(f"{t.name} AUC" for t in trackers) + " |",
+                 "|---|" + "---|" * len(trackers)]
+    names = sorted({s.name for t in trackers for s in t.scores})
+    by = {t.name: {s.name: s for s in t.scores} for t in trackers}
+    for n in names:
+        seq_lines.append(f"| {n} | " + " | ".join(
+            _fmt(by[t.name][n].ao if mode == "got10k" else by[t.name][n].auc) if n in by[t.name] else "-"
+            for t in trackers) + " |")
+
+    plots = write_plots(out_dir, dataset, trackers, summaries, mode)
+    if plots is None:
+        lines.append("\nPlots skipped: matplotlib is not installed (pip install 'ettrack[plot]').")
+    else:
+        lines.append("\n" + " ".join(f"![{p.stem}]({p.name})" for p in plots))
+    report = {"dataset": dataset, "mode": mode, "trackers": summaries, "failed": [list(f) for f in failures],
+              "attributes": attr_rows, "plots": [p.name for p in plots or []]}
+    (out_dir / "summary.md").write_text("\n".join(lines) + "\n")
+    (out_dir / "summary.json").write_text(json.dumps(report, indent=2, default=_json_default) + "\n")
+    (out_dir / "per_sequence.md").write_text("\n".join(seq_lines) + "\n")
+    (out_dir / "per_sequence.json").write_text(json.dumps(per_seq, indent=2, default=_json_default) + "\n")
+    return report
+
+
+def _json_default(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o).__name__)
+
+
+def write_plots(out_dir: Path, dataset: str, trackers: list[TrackerScores], summaries: dict, mode: str) -> list[Path] | None:
+    """Success and precision plots, one curve per tracker, the AUC / precision in the legend, as in the papers."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    paths = []
+    specs = [
+        ("success", SUCCESS_THRESHOLDS, "success_curve", "Overlap threshold", "Success rate",
+         f"Success plots of OPE on {dataset}", lambda s: s["auc"], "AUC"),
+        ("precision", PRECISION_THRESHOLDS, "precision_curve", "Location error threshold (px)", "Precision",
+         f"Precision plots of OPE on {dataset}", lambda s: s["precision"], "P@20"),
+        ("norm_precision", NORM_PRECISION_THRESHOLDS, "norm_precision_curve", "Normalized location error threshold",
+         "Normalized precision", f"Normalized precision plots of OPE on {dataset}", lambda s: s["norm_precision"],
+         "P_norm@0.2"),
+    ]
+    for stem, x, key, xlabel, ylabel, title, score, label in specs:
+        fig, ax = plt.subplots(figsize=(6, 4.5), dpi=110)
+        ranked = sorted((s for s in summaries.items() if key in s[1]), key=lambda kv: -np.nan_to_num(score(kv[1])))
+        for name, s in ranked:
+            ax.plot(x, s[key], linewidth=2, label=f"{name} [{label} {100 * score(s):.1f}]")
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+        ax.set_title(title)
+        ax.set_xlim(x[0], x[-1])
+        ax.set_ylim(0, 1.0)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="lower left" if stem == "success" else "lower right", fontsize=9)
+        fig.tight_layout()
+        path = out_dir / f"{stem}.png"
+        fig.savefig(path)
+        plt.close(fig)
+        paths.append(path)
+    return paths
