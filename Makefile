@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 DEMO := demo_out
 
-.PHONY: setup demo test test-fast clean
+.PHONY: setup demo test test-fast clean train-demo
 
 setup: $(STAMP)
 
@@ -29,6 +29,30 @@ demo: setup
 
 test: setup
 	$(PY) -m pytest -q
+
+# Demo weights that track: the synthetic-data recipe of ettrack.model.train (batch 16 x 1000 steps, about
+# 1.5-2 h on 2 CPU cores, see model/train/train.py; a GPU is used when present). Resumable: rerunning
+# goes on from the last checkpoint in $(TRAIN_OUT).
+# Then: evaluation clips from a disjoint seed, export, and the tracker scored on them.
+TRAIN_OUT ?= demo_weights
+TRAIN_STEPS ?= 1000
+TRAIN_BATCH ?= 16
+TRAIN_THREADS ?= 2
+TRAIN_STAMP := $(VENV)/.train-installed
+
+$(TRAIN_STAMP): $(STAMP)
+	$(PY) -m pip install --quiet -c constraints.txt -e '.[train]'
+	touch $(TRAIN_STAMP)
+
+train-demo: $(TRAIN_STAMP)
+	$(PY) -m ettrack.model.train.train --out $(TRAIN_OUT) --steps $(TRAIN_STEPS) --batch-size $(TRAIN_BATCH) \
+		--threads $(TRAIN_THREADS) --seed 0
+	$(PY) -m ettrack.model.train.synthetic $(TRAIN_OUT)/eval_clips --count 8 --first-seed 1000 --frames 100
+	$(VENV)/bin/ettrack-export $(TRAIN_OUT)/weights.pth $(TRAIN_OUT)/onnx
+	$(VENV)/bin/ettrack-eval --onnx $(TRAIN_OUT)/onnx --dataset $(TRAIN_OUT)/eval_clips --format otb \
+		--results $(TRAIN_OUT)/eval --threads $(TRAIN_THREADS)
+	@echo
+	@echo "Trained weights: $(TRAIN_OUT)/weights.pth (log: train_log.json, figures: summary.json, eval/summary.md)"
 
 test-fast: setup
 	$(PY) -m pytest -q -m "not slow"

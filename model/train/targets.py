@@ -1,0 +1,119 @@
+"""Training targets and losses, as LightTrack / Ocean (which E.T.Track's training follows).
+
+Grid: the tracker's convention (``score_grid``): score cell (i, j) of the S x S
+map of a search crop of side ``instance`` sits at crop pixel
+``gx_j = (j - floor(S/2)) * stride + instance // 2`` (x along columns, y along
+rows); for 256 / 16 that is 0, 16, ..., 240.
+
+* Classification: 1 at the grid points whose block (L1) distance to the
+  target centre is at most ``radius`` search-crop pixels, 0 elsewhere.
+  LightTrack uses ``rPos = 16 / stride`` cells around the cell of the centre
+  (block metric), i.e. 16 px; here the distance is measured to the true centre
+  (sub-cell), which always marks 1 to 4 cells at radius 16. Loss: Ocean's
+  weighted BCE on the logits, ``0.5 * mean over positives + 0.5 * mean over
+  negatives``, the means taken over the whole batch.
+* Regression: (l, t, r, b) = distances from each grid point to the left, top,
+  right and bottom sides of the ground-truth box, in search-crop pixels (what
+  the head predicts); valid where all four are > 0 (the point lies inside the
+  box). Loss: the IoU loss of FCOS that Ocean and LightTrack use,
+  ``-log((I + 1) / (U + 1))`` averaged over the valid points of the batch.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+__all__ = [
+    "grid_points",
+    "cls_label",
+    "reg_label",
+    "make_targets",
+    "weighted_bce",
+    "iou_loss",
+    "reg_iou_loss",
+]
+
+
+def grid_points(score_size: int = 16, instance_size: int = 256, stride: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    """(gx, gy), each float64 (S, S): search-crop pixel of every score cell (the tracker's grid)."""
+    s = int(score_size)
+    g = (np.arange(s, dtype=np.float64) - np.floor(s // 2)) * stride + int(instance_size) // 2
+    gx, gy = np.meshgrid(g, g)
+    return gx, gy
+
+
+def cls_label(
+    box_xyxy, score_size: int = 16, instance_size: int = 256, stride: int = 16, radius: float = 16.0
+) -> np.ndarray:
+    """Classification target float32 (S, S): 1 within block distance ``radius`` px of the box centre."""
+    x1, y1, x2, y2 = (float(v) for v in box_xyxy)
+    cx, cy = (x1 + x2) / 2, (y1 + y2) / 2
+    gx, gy = grid_points(score_size, instance_size, stride)
+    dist = np.abs(gx - cx) + np.abs(gy - cy)
+    return (dist <= radius).astype(np.float32)
+
+
+def reg_label(
+    box_xyxy, score_size: int = 16, instance_size: int = 256, stride: int = 16
+) -> tuple[np.ndarray, np.ndarray]:
+    """Regression target float32 (4, S, S) as (l, t, r, b) and its weight float32 (S, S) (1 inside the box)."""
+    x1, y1, x2, y2 = (float(v) for v in box_xyxy)
+    gx, gy = grid_points(score_size, instance_size, stride)
+    reg = np.stack([gx - x1, gy - y1, x2 - gx, y2 - gy]).astype(np.float32)
+    weight = (reg.min(axis=0) > 0).astype(np.float32)
+    return reg, weight
+
+
+def make_targets(
+    boxes_xyxy: np.ndarray, score_size: int = 16, instance_size: int = 256, stride: int = 16, radius: float = 16.0
+) -> dict[str, np.ndarray]:
+    """Targets of a batch of search boxes (B, 4): ``cls`` (B,S,S), ``reg`` (B,4,S,S), ``reg_weight`` (B,S,S)."""
+    boxes = np.asarray(boxes_xyxy, dtype=np.float64).reshape(-1, 4)
+    cls = np.stack([cls_label(b, score_size, instance_size, stride, radius) for b in boxes])
+    regs = [reg_label(b, score_size, instance_size, stride) for b in boxes]
+    return {
+        "cls": cls,
+        "reg": np.stack([r for r, _ in regs]),
+        "reg_weight": np.stack([w for _, w in regs]),
+    }
+
+
+def weighted_bce(logits: torch.Tensor, label: torch.Tensor) -> torch.Tensor:
+    """Ocean's weighted BCE: 0.5 * BCE over the positives + 0.5 * BCE over the negatives (batch-wide means).
+
+    ``logits`` (B,1,S,S) or (B,S,S); ``label`` of the same number of elements,
+    1 for positives and 0 for negatives. A class that has no element
+    contributes 0, as in Ocean.
+    """
+    pred = logits.reshape(-1)
+    lab = label.reshape(-1).to(pred.dtype)
+    loss = pred.new_zeros(())
+    for select in (lab == 1, lab == 0):
+        if bool(select.any()):
+            loss = loss + 0.5 * F.binary_cross_entropy_with_logits(pred[select], lab[select])
+    return loss
+
+
+def iou_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """FCOS IoU loss of (N, 4) (l, t, r, b) distances from the same points: mean of -log((I+1)/(U+1))."""
+    pl, pt, pr, pb = pred.unbind(-1)
+    tl, tt, tr, tb = target.unbind(-1)
+    target_area = (tl + tr) * (tt + tb)
+    pred_area = (pl + pr) * (pt + pb)
+    w_i = torch.min(pl, tl) + torch.min(pr, tr)
+    h_i = torch.min(pb, tb) + torch.min(pt, tt)
+    inter = w_i * h_i
+    union = target_area + pred_area - inter
+    return (-torch.log((inter + 1.0) / (union + 1.0))).mean()
+
+
+def reg_iou_loss(pred: torch.Tensor, target: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """IoU loss over the valid points: ``pred``/``target`` (B,4,S,S), ``weight`` (B,S,S); 0 when none is valid."""
+    p = pred.permute(0, 2, 3, 1).reshape(-1, 4)
+    t = target.permute(0, 2, 3, 1).reshape(-1, 4).to(p.dtype)
+    keep = weight.reshape(-1) > 0
+    if not bool(keep.any()):
+        return pred.sum() * 0.0
+    return iou_loss(p[keep], t[keep])

@@ -1,0 +1,456 @@
+"""Train E.T.Track on synthetic pairs: ``train(TrainConfig)`` and ``python -m ettrack.model.train.train``.
+
+The recipe (LightTrack / Ocean, which E.T.Track's training follows, scaled to
+a CPU budget): pairs from :mod:`.synthetic` generated on the fly, seeded by
+(seed, step, index in the batch) so that a run is reproducible and a resumed
+run sees exactly the batches it would have seen; ``ETTrack`` trained end to
+end through ``model(z, x)`` from random initialisation (or ``--init`` a
+checkpoint); loss = ``cls_weight * weighted BCE + reg_weight * IoU loss``
+(:mod:`.targets`); SGD, momentum 0.9, weight decay 1e-4, gradient norm
+clipped at 10; learning rate warmed up linearly from ``warmup_lr`` to ``lr``
+over ``warmup_steps``, then decayed to ``final_lr``, log-linearly as Ocean /
+LightTrack (``schedule="log"``) or by a cosine (``"cosine"``).
+
+Output directory::
+
+    weights.pth          final weights, official checkpoint format (ettrack.model.save_checkpoint)
+    train_log.json       config, losses every log_every steps, validation figures at each checkpoint
+    summary.json         the final figures: last running losses, validation, time per step, ...
+    loss.png             loss curves (only when matplotlib is installed)
+    checkpoints/step_NNNNNNN.pth   resumable state (also official format: load_model reads them)
+
+Running the same command again resumes from the latest checkpoint in the
+output directory (``--no-resume`` starts afresh); a finished run does
+nothing.
+
+Validation: a fixed set of ``val_pairs`` pairs from another seed; reported
+are the mean losses and, as a tracking figure, the IoU between the ground
+truth and the box predicted at the peak of the score map (the tracker's
+choice without its window and penalties), with the fraction of pairs whose
+IoU exceeds 0.5.
+
+Step time (one step = pair generation + forward + backward + SGD update),
+measured on the 2-vCPU development machine (AMD EPYC, torch 2.13.0+cpu,
+``torch.set_num_threads(1)`` because the machine is shared; steady state
+after the first two steps, which are slower):
+
+    batch 16, 1 thread:  7.1-7.9 s a step  (first steps 14.8 s, 9.7 s)
+    batch  8, 1 thread:  3.6-4.1 s a step
+    batch  2, 1 thread:  1.3-1.5 s a step
+    pair generation:     ~35 ms a pair on an idle core (~0.6 s of a batch-16 step)
+
+So training costs ~0.47 s a pair on one thread. ``make train-demo`` runs
+batch 16 for 1000 steps (16,000 pairs) with 2 threads: ~2.1 h at the
+1-thread figure; the 2-thread speed-up was not measured here (the machine is
+shared), at the usual 1.3-1.7x it is ~1.2-1.6 h, within the ~2 h budget.
+Validation (32 pairs, at each of the 10 checkpoints) adds ~1 minute. A GPU,
+when present, is used by the same code (``--device auto``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import re
+import sys
+import time
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset
+
+from ettrack.model import ETTrack, read_state_dict, save_checkpoint
+
+from .synthetic import PairConfig, pair_rng, photos_available, sample_pair
+from .targets import grid_points, make_targets, reg_iou_loss, weighted_bce
+
+__all__ = ["TrainConfig", "PairBatches", "train", "lr_at", "latest_checkpoint", "main"]
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+STRIDE = 16
+VAL_SEED_OFFSET = 1_000_003  # validation pairs come from seed + this (never a training seed in practice)
+CKPT_RE = re.compile(r"^step_(\d{7})\.pth$")
+
+
+@dataclass
+class TrainConfig:
+    out_dir: str = "demo_weights"
+    steps: int = 1000
+    batch_size: int = 16
+    lr: float = 0.01  # peak learning rate, after the warm-up
+    warmup_lr: float = 0.001
+    warmup_steps: int = 50
+    final_lr: float = 0.0002
+    schedule: str = "log"  # "log" (Ocean / LightTrack) or "cosine"
+    momentum: float = 0.9
+    weight_decay: float = 1e-4
+    cls_weight: float = 1.0
+    reg_weight: float = 1.0
+    grad_clip: float = 10.0  # max gradient norm; 0 = off
+    cls_radius: float = 16.0  # positives: block distance to the target centre, search px
+    seed: int = 0
+    checkpoint_every: int = 100
+    keep_checkpoints: int = 2
+    log_every: int = 10
+    val_pairs: int = 32
+    device: str = "auto"  # "auto": cuda if available, else cpu
+    threads: int = 0  # torch CPU threads; 0 = torch's default
+    workers: int = 0  # DataLoader worker processes generating the pairs
+    init_checkpoint: str | None = None  # start from these weights instead of random ones
+    photos: bool = True  # use skimage.data photographs when scikit-image is installed
+    resume: bool = True
+    stop_after: int = 0  # end this session after this many steps (checkpointed; rerun to go on); 0 = run to the end
+    progress: bool = True
+
+    def pair_config(self) -> PairConfig:
+        return PairConfig(photo_prob=0.6 if self.photos else 0.0)
+
+
+def lr_at(step: int, cfg: TrainConfig) -> float:
+    """Learning rate of (0-based) ``step``: linear warm-up, then log-linear or cosine decay to ``final_lr``."""
+    if step < cfg.warmup_steps:
+        return cfg.warmup_lr + (cfg.lr - cfg.warmup_lr) * step / max(1, cfg.warmup_steps)
+    span = max(1, cfg.steps - cfg.warmup_steps - 1)
+    t = min(1.0, (step - cfg.warmup_steps) / span)
+    if cfg.schedule == "cosine":
+        return cfg.final_lr + (cfg.lr - cfg.final_lr) * 0.5 * (1 + math.cos(math.pi * t))
+    if cfg.schedule == "log":
+        return float(math.exp(math.log(cfg.lr) + t * (math.log(cfg.final_lr) - math.log(cfg.lr))))
+    raise ValueError(f"unknown schedule {cfg.schedule!r} (log or cosine)")
+
+
+class PairBatches(Dataset):
+    """Batch ``step`` of the run: ``batch_size`` pairs, pair j drawn from ``pair_rng(seed, (step, j))``.
+
+    Items are dicts of numpy arrays: ``z`` (B,127,127,3) and ``x`` (B,256,256,3)
+    uint8 BGR, ``box`` (B,4) xyxy in search px, and the targets ``cls``,
+    ``reg``, ``reg_weight`` (:func:`.targets.make_targets`).
+    """
+
+    def __init__(
+        self, seed: int, batch_size: int, length: int, pair_cfg: PairConfig, radius: float = 16.0, cache: bool = False
+    ):
+        self.seed, self.batch_size, self.length = int(seed), int(batch_size), int(length)
+        self.pair_cfg, self.radius = pair_cfg, float(radius)
+        self.score_size = round(pair_cfg.search_size / STRIDE)
+        self._cache: dict[int, dict[str, np.ndarray]] | None = {} if cache else None
+
+    def __len__(self) -> int:
+        return self.length
+
+    def __getitem__(self, step: int) -> dict[str, np.ndarray]:
+        if self._cache is not None and int(step) in self._cache:
+            return self._cache[int(step)]
+        pairs = [sample_pair(pair_rng(self.seed, (int(step), j)), self.pair_cfg) for j in range(self.batch_size)]
+        boxes = np.stack([p.search_box for p in pairs]).astype(np.float32)
+        item = {
+            "z": np.stack([p.template for p in pairs]),
+            "x": np.stack([p.search for p in pairs]),
+            "box": boxes,
+        }
+        item.update(make_targets(boxes, self.score_size, self.pair_cfg.search_size, STRIDE, self.radius))
+        if self._cache is not None:
+            self._cache[int(step)] = item
+        return item
+
+
+def normalise(u8_bhwc_bgr: torch.Tensor) -> torch.Tensor:
+    """uint8 (B,H,W,3) BGR -> float (B,3,H,W) RGB, /255, minus the ImageNet mean, over its std (as the reference)."""
+    x = u8_bhwc_bgr.permute(0, 3, 1, 2).flip(1).float().div_(255.0)
+    mean = torch.tensor(IMAGENET_MEAN, device=x.device).view(1, 3, 1, 1)
+    std = torch.tensor(IMAGENET_STD, device=x.device).view(1, 3, 1, 1)
+    return (x - mean) / std
+
+
+def losses(model: ETTrack, batch: dict[str, torch.Tensor], cfg: TrainConfig, device: torch.device):
+    """(total, cls, reg, cls_logits, reg_pred) for one batch."""
+    z = normalise(batch["z"].to(device))
+    x = normalise(batch["x"].to(device))
+    cls, reg = model(z, x)
+    l_cls = weighted_bce(cls, batch["cls"].to(device))
+    l_reg = reg_iou_loss(reg, batch["reg"].to(device), batch["reg_weight"].to(device))
+    return cfg.cls_weight * l_cls + cfg.reg_weight * l_reg, l_cls, l_reg, cls, reg
+
+
+def _box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    iw = np.clip(np.minimum(a[:, 2], b[:, 2]) - np.maximum(a[:, 0], b[:, 0]), 0, None)
+    ih = np.clip(np.minimum(a[:, 3], b[:, 3]) - np.maximum(a[:, 1], b[:, 1]), 0, None)
+    inter = iw * ih
+    area = lambda r: np.clip(r[:, 2] - r[:, 0], 0, None) * np.clip(r[:, 3] - r[:, 1], 0, None)  # noqa: E731
+    return inter / np.maximum(area(a) + area(b) - inter, 1e-9)
+
+
+@torch.no_grad()
+def validate(model: ETTrack, val: PairBatches, cfg: TrainConfig, device: torch.device) -> dict[str, float]:
+    """Mean losses and peak-box IoU on the fixed validation pairs (model in eval mode, restored after)."""
+    was_training = model.training
+    model.eval()
+    gx, gy = grid_points(val.score_size, val.pair_cfg.search_size, STRIDE)
+    tot = {"loss": 0.0, "cls": 0.0, "reg": 0.0}
+    ious = []
+    for k in range(len(val)):
+        b = {key: torch.from_numpy(v) for key, v in val[k].items()}
+        loss, l_cls, l_reg, cls, reg = losses(model, b, cfg, device)
+        for key, v in zip(tot, (loss, l_cls, l_reg)):
+            tot[key] += float(v) / len(val)
+        c = cls.reshape(cls.shape[0], -1).cpu().numpy()
+        r = reg.cpu().numpy().reshape(reg.shape[0], 4, -1)
+        idx = c.argmax(1)
+        n = np.arange(len(idx))
+        px, py = gx.reshape(-1)[idx], gy.reshape(-1)[idx]
+        pred = np.stack([px - r[n, 0, idx], py - r[n, 1, idx], px + r[n, 2, idx], py + r[n, 3, idx]], 1)
+        ious.append(_box_iou(pred, b["box"].numpy().astype(np.float64)))
+    model.train(was_training)
+    iou = np.concatenate(ious)
+    return {**{f"val_{k}": round(v, 5) for k, v in tot.items()},
+            "val_peak_iou": round(float(iou.mean()), 4), "val_success50": round(float((iou > 0.5).mean()), 4)}
+
+
+# ----------------------------------------------------------------------------- checkpoints
+
+
+def latest_checkpoint(out_dir: str | Path) -> Path | None:
+    d = Path(out_dir) / "checkpoints"
+    if not d.is_dir():
+        return None
+    found = sorted((int(m.group(1)), p) for p in d.iterdir() if (m := CKPT_RE.match(p.name)))
+    return found[-1][1] if found else None
+
+
+def _atomic_json(path: Path, obj: Any) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=1))
+    os.replace(tmp, path)
+
+
+def _save_state(model, opt, step: int, cfg: TrainConfig, log: dict) -> Path:
+    d = Path(cfg.out_dir) / "checkpoints"
+    d.mkdir(parents=True, exist_ok=True)
+    path = d / f"step_{step:07d}.pth"
+    tmp = path.with_name(path.name + ".tmp")
+    save_checkpoint(
+        model, tmp, epoch=step, step=step, optimizer=opt.state_dict(), config=asdict(cfg),
+        torch_rng=torch.get_rng_state(), log=json.dumps(log),
+    )
+    os.replace(tmp, path)
+    old = sorted(p for p in d.iterdir() if CKPT_RE.match(p.name))
+    for p in old[: max(0, len(old) - max(1, cfg.keep_checkpoints))]:
+        p.unlink()
+    return path
+
+
+def _strip(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    return {k[len("module."):] if k.startswith("module.") else k: v for k, v in state.items()}
+
+
+# ----------------------------------------------------------------------------- training
+
+
+def _init_weights(model: ETTrack) -> None:
+    """From scratch only: start the box head at distances of ~32 px instead of relu(~0), so the IoU loss has gradients."""
+    torch.nn.init.normal_(model.reg_pred_head.bbox_pred.weight, std=0.01)
+    torch.nn.init.constant_(model.reg_pred_head.bbox_pred.bias, 2.0)
+
+
+def _device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def _plot(log: dict, path: Path) -> None:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return
+    rec = log["records"]
+    if not rec:
+        return
+    steps = [r["step"] for r in rec]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for key in ("loss", "cls", "reg"):
+        ax.plot(steps, [r[key] for r in rec], label=key)
+    if log["val"]:
+        ax.plot([v["step"] for v in log["val"]], [v["val_loss"] for v in log["val"]], "o-", label="val loss")
+    ax.set_xlabel("step")
+    ax.set_ylabel("loss")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def train(cfg: TrainConfig) -> dict[str, Any]:
+    """Run (or resume) the training described by ``cfg``; return the summary written to ``summary.json``."""
+    from tqdm import tqdm
+
+    out = Path(cfg.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if cfg.threads > 0:
+        torch.set_num_threads(cfg.threads)
+    device = _device(cfg.device)
+    torch.manual_seed(cfg.seed)
+    np.random.seed(cfg.seed % (2**32))
+
+    model = ETTrack()
+    if cfg.init_checkpoint:
+        model.load_state_dict(read_state_dict(cfg.init_checkpoint), strict=True)
+    else:
+        _init_weights(model)
+    model.to(device).train()
+    opt = torch.optim.SGD(model.parameters(), lr=lr_at(0, cfg), momentum=cfg.momentum, weight_decay=cfg.weight_decay)
+
+    log: dict[str, Any] = {"config": asdict(cfg), "photos": photos_available(), "records": [], "val": []}
+    start = 0
+    ckpt = latest_checkpoint(out) if cfg.resume else None
+    if ckpt is not None:
+        state = torch.load(ckpt, map_location="cpu", weights_only=True)
+        model.load_state_dict(_strip(state["state_dict"]), strict=True)
+        opt.load_state_dict(state["optimizer"])
+        torch.set_rng_state(state["torch_rng"])
+        start = int(state["step"])
+        old = json.loads(state["log"])
+        log["records"] = [r for r in old["records"] if r["step"] <= start]
+        log["val"] = [v for v in old["val"] if v["step"] <= start]
+        log.setdefault("resumed", old.get("resumed", [])).append(start)
+        for key in ("seed", "batch_size"):
+            if state["config"].get(key) != getattr(cfg, key):
+                print(f"warning: resuming a run with {key}={state['config'].get(key)} as {key}={getattr(cfg, key)}",
+                      file=sys.stderr)
+
+    if start >= cfg.steps and (out / "summary.json").is_file() and (out / "weights.pth").is_file():
+        print(f"{out}: already trained for {start} steps (use --no-resume or more --steps to go on)", file=sys.stderr)
+        return json.loads((out / "summary.json").read_text())
+
+    pair_cfg = cfg.pair_config()
+    data = PairBatches(cfg.seed, cfg.batch_size, cfg.steps, pair_cfg, cfg.cls_radius)
+    val_batch = max(1, min(cfg.batch_size, cfg.val_pairs))
+    val = PairBatches(cfg.seed + VAL_SEED_OFFSET, val_batch, math.ceil(cfg.val_pairs / val_batch), pair_cfg,
+                      cfg.cls_radius, cache=True)
+    end = cfg.steps if cfg.stop_after <= 0 else min(cfg.steps, start + cfg.stop_after)
+    loader = DataLoader(data, batch_size=None, sampler=range(start, end), num_workers=cfg.workers)
+
+    window: list[tuple[float, float, float]] = []
+    step_times: list[float] = []
+    t_run = time.perf_counter()
+    bar = tqdm(total=cfg.steps, initial=start, disable=not cfg.progress, unit="step", dynamic_ncols=True,
+               desc="train")
+    step = start
+    t0 = time.perf_counter()
+    for batch in loader:
+        lr = lr_at(step, cfg)
+        for g in opt.param_groups:
+            g["lr"] = lr
+        loss, l_cls, l_reg, _, _ = losses(model, batch, cfg, device)
+        opt.zero_grad(set_to_none=True)
+        if torch.isfinite(loss):
+            loss.backward()
+            if cfg.grad_clip > 0:
+                torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+            opt.step()
+        window.append((loss.item(), l_cls.item(), l_reg.item()))
+        step += 1
+        t1 = time.perf_counter()
+        step_times.append(t1 - t0)
+        t0 = t1
+        m = np.mean(window[-cfg.log_every:], axis=0)
+        bar.set_postfix(loss=f"{m[0]:.3f}", cls=f"{m[1]:.3f}", reg=f"{m[2]:.3f}", lr=f"{lr:.2e}", refresh=False)
+        bar.update(1)
+        if step % cfg.log_every == 0 or step == cfg.steps:
+            log["records"].append({"step": step, "lr": lr, "loss": round(float(m[0]), 5), "cls": round(float(m[1]), 5),
+                                   "reg": round(float(m[2]), 5), "s_per_step": round(float(np.mean(step_times[-cfg.log_every:])), 3),
+                                   "elapsed_s": round(time.perf_counter() - t_run, 1)})
+            window = window[-cfg.log_every:]
+            _atomic_json(out / "train_log.json", log)
+        if step % cfg.checkpoint_every == 0 or step == cfg.steps:
+            if len(val):
+                v = {"step": step, **validate(model, val, cfg, device)}
+                log["val"].append(v)
+                bar.write(f"step {step}: " + ", ".join(f"{k} {x}" for k, x in v.items() if k != "step"))
+            _save_state(model, opt, step, cfg, log)
+            _atomic_json(out / "train_log.json", log)
+            t0 = time.perf_counter()  # validation and saving are not step time
+        elif step == end:  # stopped early: keep the state to resume from
+            _save_state(model, opt, step, cfg, log)
+            _atomic_json(out / "train_log.json", log)
+    bar.close()
+    if step < cfg.steps:
+        print(f"stopped at step {step} of {cfg.steps}; run again to resume", file=sys.stderr)
+        return {"steps": step, "stopped": True, "checkpoint": str(latest_checkpoint(out))}
+
+    final = out / "weights.pth"
+    tmp = final.with_name(final.name + ".tmp")
+    save_checkpoint(model, tmp, epoch=step, step=step, recipe="ettrack.model.train synthetic pairs",
+                    config=json.dumps(asdict(cfg)))
+    os.replace(tmp, final)
+    last = log["records"][-1] if log["records"] else {}
+    summary = {
+        "weights": str(final),
+        "steps": step,
+        "batch_size": cfg.batch_size,
+        "pairs_seen": step * cfg.batch_size,
+        "device": str(device),
+        "threads": torch.get_num_threads(),
+        "photos": photos_available() and cfg.photos,
+        "mean_s_per_step_this_session": round(float(np.mean(step_times)), 3) if step_times else None,
+        "final_running": {k: last.get(k) for k in ("loss", "cls", "reg")},
+        "final_val": log["val"][-1] if log["val"] else None,
+        "resumed_at": log.get("resumed", []),
+        "torch": torch.__version__,
+    }
+    _atomic_json(out / "summary.json", summary)
+    _atomic_json(out / "train_log.json", log)
+    _plot(log, out / "loss.png")
+    return summary
+
+
+def _parser() -> argparse.ArgumentParser:
+    d = TrainConfig()
+    ap = argparse.ArgumentParser(prog="python -m ettrack.model.train.train", description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--out", required=True, help="output directory (weights, logs, checkpoints)")
+    ap.add_argument("--steps", type=int, default=d.steps)
+    ap.add_argument("--batch-size", type=int, default=d.batch_size)
+    ap.add_argument("--lr", type=float, default=d.lr)
+    ap.add_argument("--warmup-lr", type=float, default=d.warmup_lr)
+    ap.add_argument("--warmup-steps", type=int, default=d.warmup_steps)
+    ap.add_argument("--final-lr", type=float, default=d.final_lr)
+    ap.add_argument("--schedule", choices=("log", "cosine"), default=d.schedule)
+    ap.add_argument("--cls-weight", type=float, default=d.cls_weight)
+    ap.add_argument("--reg-weight", type=float, default=d.reg_weight)
+    ap.add_argument("--seed", type=int, default=d.seed)
+    ap.add_argument("--checkpoint-every", type=int, default=d.checkpoint_every)
+    ap.add_argument("--log-every", type=int, default=d.log_every)
+    ap.add_argument("--val-pairs", type=int, default=d.val_pairs)
+    ap.add_argument("--device", default=d.device)
+    ap.add_argument("--threads", type=int, default=d.threads)
+    ap.add_argument("--workers", type=int, default=d.workers)
+    ap.add_argument("--init", dest="init_checkpoint", default=None, help="start from this checkpoint's weights")
+    ap.add_argument("--no-photos", dest="photos", action="store_false", help="procedural textures only")
+    ap.add_argument("--no-resume", dest="resume", action="store_false")
+    ap.add_argument("--stop-after", type=int, default=0, help="end this session after N steps (resumable)")
+    ap.add_argument("--no-progress", dest="progress", action="store_false")
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = vars(_parser().parse_args(argv))
+    names = {f.name for f in fields(TrainConfig)}
+    cfg = TrainConfig(out_dir=args.pop("out"), **{k: v for k, v in args.items() if k in names})
+    summary = train(cfg)
+    print(json.dumps(summary, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

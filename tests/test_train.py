@@ -1,0 +1,308 @@
+"""ettrack.model.train: the synthetic generator, the crop maths, label assignment, losses and the training loop.
+
+Training itself is not tested here (it takes hours); a few steps on tiny
+batches show that the loop, the losses, the checkpoints and resuming work.
+"""
+
+from __future__ import annotations
+
+import ast
+import json
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from ettrack.model import load_model  # noqa: E402
+from ettrack.model.train import geometry, synthetic, targets  # noqa: E402
+from ettrack.model.train.train import TrainConfig, latest_checkpoint, lr_at, train  # noqa: E402
+from ettrack.runtime import crop as rt_crop  # noqa: E402  (the test may compare with the runtime; the code may not)
+from ettrack.runtime import track_math as rt_math  # noqa: E402
+from ettrack.runtime.params import TrackerParams  # noqa: E402
+
+from .conftest import REPO  # noqa: E402
+
+torch.set_num_threads(1)
+
+MAGENTA = (255, 0, 255)
+SOLID = synthetic.PairConfig(
+    solid_colour=MAGENTA, photometric=0.0, blur_prob=0.0, noise=0.0, gray_prob=0.0, occlusion_prob=0.0,
+    shapes=("rect",),  # no thin tips that a downscaling crop may skip
+)
+
+
+def _colour_bbox(img: np.ndarray, colour=MAGENTA) -> np.ndarray | None:
+    """x1, y1, x2, y2 (exclusive) of the pixels that have exactly ``colour``."""
+    m = np.all(img == np.asarray(colour, np.uint8), axis=2)
+    if not m.any():
+        return None
+    rows, cols = np.flatnonzero(m.any(1)), np.flatnonzero(m.any(0))
+    return np.array([cols[0], rows[0], cols[-1] + 1, rows[-1] + 1], dtype=np.float64)
+
+
+# ----------------------------------------------------------------------------- crop maths
+
+
+def test_training_code_does_not_import_the_runtime():
+    for path in sorted((REPO / "model" / "train").glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                names = [node.module or ""]
+            assert not any(n.startswith("ettrack.runtime") for n in names), f"{path.name} imports {names}"
+
+
+def test_crop_patch_is_the_runtime_crop():
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        h, w = (int(v) for v in rng.integers(20, 90, 2))
+        frame = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+        pad = frame.reshape(-1, 3).mean(0)
+        side = int(rng.integers(1, 140))
+        # inside, straddling a border, fully outside, and exact halves for the rounding
+        center = (float(rng.uniform(-60, w + 60)), float(rng.uniform(-60, h + 60)))
+        if rng.random() < 0.2:
+            center = (round(center[0]) + 0.5, round(center[1]) + 0.5)
+        out = int(rng.choice([side, 31, 127, 256]))
+        ours = geometry.crop_patch(frame, center, side, out, pad)
+        ref = rt_crop.crop_patch(frame, center, side, out, pad)
+        assert ours.dtype == np.uint8 and ours.shape == ref.shape
+        assert np.array_equal(ours, ref), (center, side, out)
+        assert geometry.crop_window(center, side) == rt_crop.crop_window(center, side)
+
+
+def test_crop_sides_are_the_trackers():
+    params = TrackerParams()
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        w, h = (float(v) for v in rng.uniform(3, 300, 2))
+        assert geometry.template_crop_side(w, h) == int(rt_math.template_side(np.array([[w, h]]), 0.5)[0])
+        for inst in (256, 288):
+            _, side = rt_math.search_geometry(np.array([[w, h]]), params, inst)
+            assert geometry.search_crop_side(w, h, instance=inst) == int(side[0])
+    assert geometry.round_half_away(2.5) == 3 and geometry.round_half_away(3.5) == 4
+    assert geometry.round_half_away(-2.5) == -3 and geometry.round_half_away(2.4) == 2
+
+
+def test_box_to_crop_maps_pixels_where_the_resize_puts_them():
+    frame = np.zeros((100, 120, 3), np.uint8)
+    frame[30:50, 40:70] = 255  # box x1=40, y1=30, x2=70, y2=50
+    center, side = (57.3, 41.8), 48
+    crop = geometry.crop_patch(frame, center, side, 96, (0, 0, 0))  # x2 upsampling: edges are exact-ish
+    box = geometry.box_to_crop((40, 30, 70, 50), center, side, 96)
+    m = crop[..., 0] >= 128
+    rows, cols = np.flatnonzero(m.any(1)), np.flatnonzero(m.any(0))
+    assert np.allclose([cols[0], rows[0], cols[-1] + 1, rows[-1] + 1], box, atol=1.0)
+
+
+# ----------------------------------------------------------------------------- generator
+
+
+def test_make_pair_is_deterministic_and_shaped():
+    a = synthetic.make_pair(synthetic.pair_rng(5, (7, 0)))
+    b = synthetic.make_pair(synthetic.pair_rng(5, (7, 0)))
+    c = synthetic.make_pair(synthetic.pair_rng(5, (7, 1)))
+    t, s, box = a
+    assert t.shape == (127, 127, 3) and s.shape == (256, 256, 3) and t.dtype == s.dtype == np.uint8
+    assert box.shape == (4,) and box.dtype == np.float64
+    for x, y in zip(a, b):
+        assert np.array_equal(x, y)
+    assert not np.array_equal(a[1], c[1])
+
+
+def test_pair_boxes_are_where_the_target_is():
+    for i in range(12):
+        p = synthetic.sample_pair(synthetic.pair_rng(11, i), SOLID)
+        # the template is centred on the target (up to the template jitter and the crop's rounding)
+        tb = p.template_box
+        centre = np.array([(tb[0] + tb[2]) / 2, (tb[1] + tb[3]) / 2])
+        tw, th = p.frame_boxes[0, 2] - p.frame_boxes[0, 0], p.frame_boxes[0, 3] - p.frame_boxes[0, 1]
+        t_side = geometry.template_crop_side(tw, th) * (1 - SOLID.template_scale)
+        tol = SOLID.template_shift * (1 + SOLID.template_scale) + 127 / t_side + 1e-6
+        assert np.all(np.abs(centre - 63.5) <= tol), (i, centre)
+        # context 0.5: the target fills about 127 / (1 + context-ish) of the template
+        assert 0.25 * 127 < math.sqrt((tb[2] - tb[0]) * (tb[3] - tb[1])) < 0.8 * 127
+        # the search box lies inside the crop, within the shift range of the centre
+        sb = p.search_box
+        assert np.all(sb >= 0) and np.all(sb <= 256), (i, sb)
+        sc = np.array([(sb[0] + sb[2]) / 2, (sb[1] + sb[3]) / 2])
+        assert np.all(np.abs(sc - 128) <= SOLID.shift + 2)
+        # ... and where the target's pixels are, in both crops (bilinear edges blur over ~1 frame pixel)
+        for crop, box, frame_box in ((p.template, tb, p.frame_boxes[0]), (p.search, sb, p.frame_boxes[1])):
+            found = _colour_bbox(crop)
+            assert found is not None, i
+            f = (box[2] - box[0]) / (frame_box[2] - frame_box[0])  # crop px per frame px
+            tol = 1.0 + 2.0 * max(1.0, f)
+            assert np.all(found[:2] >= box[:2] - 1.0) and np.all(found[2:] <= box[2:] + 1.0), (i, found, box)
+            assert np.all(np.abs(found - box) <= tol), (i, found, box, tol)
+
+
+def test_write_clip_is_deterministic_and_its_boxes_are_the_drawn_object(tmp_path):
+    gt = synthetic.write_clip(tmp_path / "a", 3, frames=6, size=(120, 160), solid_colour=MAGENTA, ext=".png",
+                              occlusion=False, distractors=2)
+    synthetic.write_clip(tmp_path / "b", 3, frames=6, size=(120, 160), solid_colour=MAGENTA, ext=".png",
+                         occlusion=False, distractors=2)
+    lines = (tmp_path / "a" / "groundtruth_rect.txt").read_text().splitlines()
+    assert lines == (tmp_path / "b" / "groundtruth_rect.txt").read_text().splitlines()
+    assert len(lines) == 6 and gt.shape == (6, 4)
+    for i, line in enumerate(lines):
+        x, y, w, h = (int(v) for v in line.split(","))
+        img = cv2.imread(str(tmp_path / "a" / "img" / f"{i + 1:04d}.png"))
+        assert np.array_equal(img, cv2.imread(str(tmp_path / "b" / "img" / f"{i + 1:04d}.png")))
+        assert np.array_equal(_colour_bbox(img), [x, y, x + w, y + h]), i
+    # with an occluder, the object's visible pixels stay inside its box
+    synthetic.write_clip(tmp_path / "c", 4, frames=40, size=(120, 160), solid_colour=MAGENTA, ext=".png")
+    for i, line in enumerate((tmp_path / "c" / "groundtruth_rect.txt").read_text().splitlines()):
+        x, y, w, h = (int(v) for v in line.split(","))
+        found = _colour_bbox(cv2.imread(str(tmp_path / "c" / "img" / f"{i + 1:04d}.png")))
+        if found is not None:
+            assert found[0] >= x and found[1] >= y and found[2] <= x + w and found[3] <= y + h, i
+
+
+def test_clip_and_pair_streams_differ():
+    a = np.random.default_rng([synthetic.CLIP_STREAM, 0]).random(4)
+    b = synthetic.pair_rng(0, 0).random(4)
+    assert not np.allclose(a, b)
+
+
+def test_generator_without_skimage(monkeypatch):
+    monkeypatch.setattr(synthetic, "load_photos", lambda: ())
+    a = synthetic.make_pair(synthetic.pair_rng(2, 0))
+    b = synthetic.make_pair(synthetic.pair_rng(2, 0))
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    assert a[0].shape == (127, 127, 3) and a[1].shape == (256, 256, 3)
+
+
+def test_skimage_photos_when_installed():
+    pytest.importorskip("skimage")
+    photos = synthetic.load_photos()
+    assert len(photos) >= 10
+    assert all(p.dtype == np.uint8 and p.ndim == 3 and p.shape[2] == 3 for p in photos)
+
+
+# ----------------------------------------------------------------------------- targets and losses
+
+
+def test_grid_is_the_trackers():
+    gx, gy = targets.grid_points(16, 256, 16)
+    rx, ry = rt_math.score_grid(16, 256, 16)
+    assert np.array_equal(gx, rx) and np.array_equal(gy, ry)
+    assert gx[0, 0] == 0 and gx[0, 15] == 240 and gx[0, 8] == 128
+
+
+def test_cls_label_hand_examples():
+    lab = targets.cls_label((96, 96, 160, 160))  # centre (128, 128) = cell (8, 8)
+    assert lab.shape == (16, 16) and lab.dtype == np.float32
+    assert sorted(zip(*np.nonzero(lab))) == [(7, 8), (8, 7), (8, 8), (8, 9), (9, 8)]
+    lab = targets.cls_label((104, 104, 168, 168))  # centre (136, 136): the corner of four cells
+    assert sorted(zip(*np.nonzero(lab))) == [(8, 8), (8, 9), (9, 8), (9, 9)]
+    lab = targets.cls_label((20, 40, 60, 80))  # centre (40, 60), row = (60-128)/16+8 = 3.75, col 2.5
+    assert lab.sum() >= 1 and all(abs(r * 16 - 60) + abs(c * 16 - 40) <= 16 for r, c in zip(*np.nonzero(lab)))
+
+
+def test_reg_label_hand_examples():
+    reg, weight = targets.reg_label((96, 96, 160, 160))
+    assert reg.shape == (4, 16, 16) and weight.shape == (16, 16)
+    assert reg[:, 8, 8].tolist() == [32, 32, 32, 32]
+    assert reg[:, 7, 9].tolist() == [48, 16, 16, 48]  # gx = 144, gy = 112
+    assert sorted(zip(*np.nonzero(weight))) == [(r, c) for r in (7, 8, 9) for c in (7, 8, 9)]  # 96 is on the edge
+    t = targets.make_targets(np.array([[96, 96, 160, 160], [-5, -5, 10, 10], [0, 0, 10, 10]], np.float32))
+    assert t["cls"].shape == (3, 16, 16) and t["reg"].shape == (3, 4, 16, 16) and t["reg_weight"].shape == (3, 16, 16)
+    assert np.array_equal(t["reg"][0], reg) and np.array_equal(t["reg_weight"][0], weight)
+    assert t["reg_weight"][1].sum() == 1 and t["reg_weight"][1, 0, 0] == 1  # only the grid point (0, 0)
+    assert t["reg"][1, :, 0, 0].tolist() == [5, 5, 10, 10]
+    assert t["reg_weight"][2].sum() == 0  # (0, 0) lies on the box's edge: not inside
+
+
+def test_weighted_bce_hand_examples():
+    label = torch.tensor([[1.0, 0.0, 0.0, 0.0]])
+    assert torch.isclose(targets.weighted_bce(torch.zeros(1, 4), label), torch.tensor(math.log(2)))
+    good = torch.tensor([[20.0, -20.0, -20.0, -20.0]])
+    assert targets.weighted_bce(good, label) < 1e-6
+    # positives and negatives weigh the same whatever their numbers: one wrong positive costs as much as 3 wrong negatives
+    bad_pos = torch.tensor([[-20.0, -20.0, -20.0, -20.0]])
+    bad_neg = torch.tensor([[20.0, 20.0, 20.0, 20.0]])
+    assert torch.isclose(targets.weighted_bce(bad_pos, label), targets.weighted_bce(bad_neg, label), rtol=1e-4)
+    # no positive at all: half the negatives' BCE (Ocean)
+    none = targets.weighted_bce(torch.zeros(1, 4), torch.zeros(1, 4))
+    assert torch.isclose(none, torch.tensor(0.5 * math.log(2)))
+
+
+def test_iou_loss_hand_examples():
+    t = torch.tensor([[2.0, 3.0, 4.0, 5.0]])
+    assert targets.iou_loss(t.clone(), t) == 0
+    p, q = torch.tensor([[1.0, 1.0, 1.0, 1.0]]), torch.tensor([[2.0, 2.0, 2.0, 2.0]])
+    # I = 2*2 = 4, U = 16 + 4 - 4 = 16: -log(5/17)
+    assert torch.isclose(targets.iou_loss(p, q), torch.tensor(-math.log(5 / 17)))
+    # (B,4,S,S) form: only the valid points count; none valid gives 0 and still a graph
+    pred = torch.full((1, 4, 2, 2), 3.0, requires_grad=True)
+    target = torch.full((1, 4, 2, 2), 3.0)
+    target[0, :, 0, 0] = 1.0
+    w = torch.tensor([[[0.0, 1.0], [1.0, 1.0]]])
+    assert targets.reg_iou_loss(pred, target, w) == 0
+    zero = targets.reg_iou_loss(pred, target, torch.zeros(1, 2, 2))
+    zero.backward()
+    assert zero == 0 and pred.grad is not None
+
+
+def test_lr_schedule():
+    cfg = TrainConfig(steps=100, warmup_steps=10, warmup_lr=0.001, lr=0.01, final_lr=0.0001)
+    assert math.isclose(lr_at(0, cfg), 0.001) and math.isclose(lr_at(10, cfg), 0.01)
+    assert math.isclose(lr_at(99, cfg), 0.0001)
+    lrs = [lr_at(s, cfg) for s in range(100)]
+    assert all(a <= b for a, b in zip(lrs[:10], lrs[1:11])) and all(a >= b for a, b in zip(lrs[10:], lrs[11:]))
+    cos = TrainConfig(steps=100, warmup_steps=10, schedule="cosine", final_lr=0.0001)
+    assert math.isclose(lr_at(99, cos), 0.0001) and math.isclose(lr_at(10, cos), cos.lr)
+
+
+# ----------------------------------------------------------------------------- the loop
+
+
+def _cfg(out, **kw) -> TrainConfig:
+    base = dict(out_dir=str(out), steps=3, batch_size=2, warmup_steps=1, checkpoint_every=2, log_every=1,
+                val_pairs=2, threads=1, progress=False, seed=3)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def test_training_steps_checkpoint_and_resume(tmp_path):
+    # an uninterrupted run of 3 steps
+    full = train(_cfg(tmp_path / "full"))
+    assert full["steps"] == 3 and full["pairs_seen"] == 6
+    for key in ("loss", "cls", "reg"):
+        assert math.isfinite(full["final_running"][key])
+    model = load_model(tmp_path / "full" / "weights.pth")  # strict, official format
+    assert not model.training
+    log = json.loads((tmp_path / "full" / "train_log.json").read_text())
+    assert [r["step"] for r in log["records"]] == [1, 2, 3]
+    assert [v["step"] for v in log["val"]] == [2, 3]
+    assert json.loads((tmp_path / "full" / "summary.json").read_text())["steps"] == 3
+    ckpt = latest_checkpoint(tmp_path / "full")
+    assert ckpt is not None and ckpt.name == "step_0000003.pth"
+    load_model(ckpt)  # resumable checkpoints are official-format checkpoints too
+
+    # the same run, stopped after 2 steps and resumed
+    stopped = train(_cfg(tmp_path / "split", stop_after=2))
+    assert stopped["stopped"] and stopped["steps"] == 2
+    assert not (tmp_path / "split" / "weights.pth").exists()
+    assert latest_checkpoint(tmp_path / "split").name == "step_0000002.pth"
+    resumed = train(_cfg(tmp_path / "split"))
+    assert resumed["steps"] == 3 and resumed["resumed_at"] == [2]
+    log = json.loads((tmp_path / "split" / "train_log.json").read_text())
+    assert [r["step"] for r in log["records"]] == [1, 2, 3]
+
+    # resuming replays the same batches: the weights are those of the uninterrupted run
+    a = torch.load(tmp_path / "full" / "weights.pth", weights_only=True)["state_dict"]
+    b = torch.load(tmp_path / "split" / "weights.pth", weights_only=True)["state_dict"]
+    assert a.keys() == b.keys()
+    worst = max(float((a[k].double() - b[k].double()).abs().max()) for k in a if a[k].is_floating_point())
+    assert worst < 1e-5, worst
+
+    # a finished run does nothing more
+    again = train(_cfg(tmp_path / "split"))
+    assert again["steps"] == 3
