@@ -30,11 +30,15 @@ EXIT_PARTIAL = 3
 
 
 def _image_size(seq) -> tuple[int, int] | None:
-    img = cv2.imread(str(seq.frames[0]), cv2.IMREAD_REDUCED_GRAYSCALE_2) if seq.frames else None
-    return None if img is None else (img.shape[1] * 2, img.shape[0] * 2)
+    """(W, H) of the first frame, the got10k toolkit's clip bound (meta 'resolution').
+
+    A full decode: the IMREAD_REDUCED_* modes round odd sizes (101 px -> 102 for JPEG, 100 for PNG)."""
+    img = cv2.imread(str(seq.frames[0]), cv2.IMREAD_GRAYSCALE) if seq.frames else None
+    return None if img is None else (img.shape[1], img.shape[0])
 
 
-def score_tracker(name: str, layout: ResultLayout, sequences, mode: str) -> tuple[TrackerScores, list[tuple[str, str]]]:
+def score_tracker(name: str, layout: ResultLayout, sequences, mode: str,
+                  failed: frozenset[str] = frozenset()) -> tuple[TrackerScores, list[tuple[str, str]]]:
     """Evaluate one tracker's stored results; sequences with unusable results are returned as failures."""
     scores, missing, failures = [], [], []
     frames = seconds = 0.0
@@ -42,7 +46,8 @@ def score_tracker(name: str, layout: ResultLayout, sequences, mode: str) -> tupl
         try:
             pred, times = layout.read(seq.name)
         except EttrackError:
-            missing.append(seq.name)
+            if seq.name not in failed:  # already reported with its reason
+                missing.append(seq.name)
             continue
         if len(pred) != len(seq.frames):
             failures.append((f"{name}/{seq.name}", f"result has {len(pred)} boxes, the sequence {len(seq.frames)} frames"))
@@ -108,7 +113,7 @@ def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, thre
             failures += track_all(onnx_dir, load.sequences, ours, workers, threads, force, mode, not no_progress)
         scored = []
         for tname, layout in layouts.items():
-            ts, fails = score_tracker(tname, layout, load.sequences, mode)
+            ts, fails = score_tracker(tname, layout, load.sequences, mode, frozenset(n for n, _ in failures))
             scored.append(ts)
             failures += fails
         tags = {s.name: list(s.tags) for s in load.sequences}

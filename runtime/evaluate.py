@@ -47,11 +47,14 @@ class ResultLayout:
         return self.root / self.tracker / f"{seq}_time.txt"
 
     def is_done(self, seq: str, n_frames: int) -> bool:
-        """Complete result file: exactly one line per frame."""
-        p = self.boxes_path(seq)
-        if not p.is_file():
+        """Complete, readable result file: one box per frame (a damaged one is re-tracked)."""
+        if not self.boxes_path(seq).is_file():
             return False
-        return len([ln for ln in p.read_text().splitlines() if ln.strip()]) == n_frames
+        try:
+            boxes, _ = self.read(seq)
+        except InputError:
+            return False
+        return len(boxes) == n_frames
 
     def write(self, seq: str, boxes: np.ndarray, times: np.ndarray) -> None:
         """Write both files atomically (temporary name, then rename)."""
@@ -74,7 +77,12 @@ class ResultLayout:
             raise InputError(f"no result for sequence {seq!r} in {p.parent}")
         boxes = read_ground_truth(p)
         tp = self.times_path(seq)
-        times = np.loadtxt(tp, ndmin=1) if tp.is_file() else None
+        times = None
+        if tp.is_file():
+            try:
+                times = np.loadtxt(tp, ndmin=1)
+            except ValueError:  # an unparsable time file (another tool's, hand-edited) only loses the FPS
+                times = None
         return boxes, times
 
 

@@ -1,0 +1,515 @@
+"""End-to-end tests of ``ettrack-eval``: tracking + report, resume, --results-only/--compare, layouts, bad input.
+
+The runs go through :class:`click.testing.CliRunner` (in-process). The fixture
+export has random weights, so nothing here asserts our tracker's accuracy: the
+tests assert consistency (the report's figures are what :mod:`metrics` gives on
+the result files written) and, for fake result folders, figures derived by hand.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner, Result
+
+from ettrack.runtime.datasets import load_dataset, read_ground_truth
+from ettrack.runtime.eval_cli import EXIT_PARTIAL, main
+from ettrack.runtime.metrics import aggregate, evaluate_sequence
+
+from .conftest import OTB_CROSSING, REPO, VOT_BAG, need
+
+ORBIT = REPO / "demo" / "orbit"
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+REPORT_FILES = ("summary.md", "summary.json", "per_sequence.md", "per_sequence.json")
+PLOTS = ("success.png", "precision.png", "norm_precision.png")
+OLD_MTIME = 1_000_000_000  # 2001: result files stamped with it before a resume run; untouched files keep it
+
+
+# -- helpers --------------------------------------------------------------------------------------
+
+
+def run_eval(*args: object) -> Result:
+    """Run ettrack-eval in-process (no progress bar); never an uncaught exception, never a traceback."""
+    result = CliRunner().invoke(main, ["--no-progress", *map(str, args)])
+    assert result.exception is None or isinstance(result.exception, SystemExit), (
+        f"uncaught {result.exception!r}\n{result.output}"
+    )
+    assert "Traceback" not in result.output
+    return result
+
+
+def assert_error(result: Result, code: int, *needles: str) -> None:
+    assert result.exit_code == code, result.output
+    for needle in needles:
+        assert needle in result.stderr, f"{needle!r} not in {result.stderr!r}"
+
+
+def orbit_gt() -> list[str]:
+    return [ln for ln in (ORBIT / "groundtruth_rect.txt").read_text().splitlines() if ln.strip()]
+
+
+def orbit_frames() -> list[Path]:
+    return sorted((ORBIT / "img").glob("*.jpg"))
+
+
+def make_otb_seq(root: Path, name: str, start: int, stop: int) -> Path:
+    """root/<name>/img/0001.jpg.. + groundtruth_rect.txt: demo/orbit frames [start, stop) renumbered from 1."""
+    img = root / name / "img"
+    img.mkdir(parents=True)
+    for i, f in enumerate(orbit_frames()[start:stop], start=1):
+        shutil.copy(f, img / f"{i:04d}.jpg")
+    (root / name / "groundtruth_rect.txt").write_text("\n".join(orbit_gt()[start:stop]) + "\n")
+    return root / name
+
+
+def make_synthetic_otb(root: Path, gt: dict[str, np.ndarray]) -> Path:
+    """OTB-layout sequences with tiny blank frames (--results-only never decodes them in pysot mode)."""
+    blank = cv2.imencode(".jpg", np.zeros((8, 8, 3), np.uint8))[1].tobytes()
+    for name, boxes in gt.items():
+        (root / name / "img").mkdir(parents=True)
+        for i in range(len(boxes)):
+            (root / name / "img" / f"{i + 1:04d}.jpg").write_bytes(blank)
+        write_boxes(root / name / "groundtruth_rect.txt", boxes)
+    return root
+
+
+def write_boxes(path: Path, boxes: np.ndarray) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("".join(",".join(f"{v:g}" for v in b) + "\n" for b in boxes))
+
+
+def result_lines(path: Path) -> list[str]:
+    return [ln for ln in path.read_text().splitlines() if ln.strip()]
+
+
+def box_line(box) -> str:
+    """How evaluate.ResultLayout.write formats a box."""
+    return ",".join(f"{float(v):.4f}" for v in box)
+
+
+def expected_summary(dataset: Path, fmt: str, results: Path, tracker: str, style: str = "pysot", image_size=None) -> dict:
+    """aggregate() of evaluate_sequence() on the result files, computed here independently of the CLI."""
+    mode = "got10k" if fmt == "got10k" else "pysot"
+    scores = []
+    for seq in load_dataset(dataset, fmt).sequences:
+        if style == "got10k":
+            path = results / tracker / seq.name / f"{seq.name}_001.txt"
+        else:
+            path = results / tracker / f"{seq.name}.txt"
+        if not path.is_file():
+            continue
+        size = None
+        if mode == "got10k":
+            size = image_size or cv2.imread(str(seq.frames[0])).shape[1::-1]
+        scores.append(evaluate_sequence(read_ground_truth(path), seq.ground_truth, mode, visible=seq.visible,
+                                        image_size=size, name=seq.name))
+    return aggregate(scores)
+
+
+def mtimes(folder: Path) -> dict[str, float]:
+    return {p.name: p.stat().st_mtime for p in folder.iterdir() if p.is_file()}
+
+
+def stamp_old(folder: Path) -> None:
+    for p in folder.iterdir():
+        if p.is_file():
+            os.utime(p, (OLD_MTIME, OLD_MTIME))
+
+
+# -- 1. end to end on OTB, two workers ------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def otb_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """orbitA = demo/orbit frames 1-20, orbitB = frames 21-40, plus Crossing (shared) when present."""
+    root = tmp_path_factory.mktemp("otb") / "ds"
+    make_otb_seq(root, "orbitA", 0, 20)
+    make_otb_seq(root, "orbitB", 20, 40)
+    if OTB_CROSSING.is_dir():
+        # a real folder named Crossing (a symlink to otb_crossing would be named after its target)
+        (root / "Crossing").mkdir()
+        (root / "Crossing" / "img").symlink_to(OTB_CROSSING / "img", target_is_directory=True)
+        (root / "Crossing" / "groundtruth_rect.txt").symlink_to(OTB_CROSSING / "groundtruth_rect.txt")
+    return root
+
+
+@pytest.fixture(scope="module")
+def otb_run(ref_export: Path, otb_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Result, Path]:
+    results = tmp_path_factory.mktemp("otb_results") / "RESULTS"
+    result = run_eval("--onnx", ref_export, "--dataset", otb_dataset, "--format", "otb", "--results", results,
+                      "--workers", 2)
+    return result, results
+
+
+def seq_names(dataset: Path) -> list[str]:
+    return [s.name for s in load_dataset(dataset, "otb").sequences]
+
+
+def test_end_to_end_otb(otb_run: tuple[Result, Path], otb_dataset: Path) -> None:
+    result, results = otb_run
+    assert result.exit_code == 0, result.output
+    names = seq_names(otb_dataset)
+    assert set(names) == {"orbitA", "orbitB"} | ({"Crossing"} if OTB_CROSSING.is_dir() else set())
+    assert f"tracked {len(names)} sequence(s)" in result.stderr
+    assert "skipped" not in result.stderr
+    assert "| ettrack |" in result.stdout and "report: " in result.stdout
+
+    for f in REPORT_FILES:
+        assert (results / f).is_file() and (results / f).stat().st_size > 0, f
+    for f in PLOTS:
+        assert (results / f).read_bytes()[:8] == PNG_SIGNATURE, f
+
+    # pysot layout: RESULTS/ettrack/<seq>.txt (one x,y,w,h line per frame, the first = the init box) + _time.txt
+    by_name = {s.name: s for s in load_dataset(otb_dataset, "otb").sequences}
+    assert sorted(p.name for p in (results / "ettrack").iterdir()) == sorted(
+        [f"{n}.txt" for n in names] + [f"{n}_time.txt" for n in names])
+    for n in names:
+        lines = result_lines(results / "ettrack" / f"{n}.txt")
+        assert len(lines) == len(by_name[n].frames)
+        assert all(len(ln.split(",")) == 4 for ln in lines)
+        assert lines[0] == box_line(by_name[n].init_box)
+        times = np.loadtxt(results / "ettrack" / f"{n}_time.txt", ndmin=1)
+        assert len(times) == len(lines) and np.all(times > 0)
+    assert result_lines(results / "ettrack" / "orbitA.txt")[0] == "228.0000,102.0000,44.0000,36.0000"
+
+    # the report's figures are metrics.evaluate_sequence + aggregate of the files written
+    summary = json.loads((results / "summary.json").read_text())
+    assert summary["mode"] == "pysot" and summary["failed"] == []
+    assert summary["plots"] == list(PLOTS)
+    ours = summary["trackers"]["ettrack"]
+    want = expected_summary(otb_dataset, "otb", results, "ettrack")
+    assert ours["n_sequences"] == len(names) and ours["missing"] == []
+    for key in ("auc", "precision", "norm_precision", "ao"):
+        assert ours[key] == pytest.approx(want[key], abs=1e-12), key
+    assert ours["success_curve"] == pytest.approx(want["success_curve"], abs=1e-12)
+    n_frames = sum(len(by_name[n].frames) for n in names)
+    seconds = sum(np.loadtxt(results / "ettrack" / f"{n}_time.txt").sum() for n in names)
+    assert ours["fps"] == pytest.approx(n_frames / seconds, rel=1e-6)
+    per_seq = json.loads((results / "per_sequence.json").read_text())["ettrack"]
+    assert [s["name"] for s in per_seq] == names
+    assert f"| {100 * ours['auc']:.1f} |" in (results / "summary.md").read_text()
+    for n in names:
+        assert f"| {n} |" in (results / "per_sequence.md").read_text()
+
+
+# -- 2. resume ------------------------------------------------------------------------------------
+
+
+def test_resume_and_force(ref_export: Path, otb_run: tuple[Result, Path], otb_dataset: Path, tmp_path: Path) -> None:
+    first, src = otb_run
+    assert first.exit_code == 0, first.output
+    results = tmp_path / "RESULTS"
+    shutil.copytree(src, results)
+    ours = results / "ettrack"
+    original = {p.name: p.read_text() for p in ours.glob("*.txt") if not p.name.endswith("_time.txt")}
+    names = seq_names(otb_dataset)
+    n = len(names)
+    args = ("--onnx", ref_export, "--dataset", otb_dataset, "--format", "otb", "--results", results)
+
+    # everything done: nothing tracked, nothing rewritten
+    stamp_old(ours)
+    r = run_eval(*args)
+    assert r.exit_code == 0, r.output
+    assert "tracked 0 sequence(s)" in r.stderr and f"({n} already done, skipped" in r.stderr
+    assert set(mtimes(ours).values()) == {OLD_MTIME}
+    assert json.loads((results / "summary.json").read_text())["trackers"]["ettrack"]["n_sequences"] == n
+
+    # an interrupted run: orbitB's result gone, a partial temporary file left behind -> only orbitB re-tracked
+    (ours / "orbitB.txt").unlink()
+    (ours / ".orbitB.txt.tmp").write_text("1,2,3,4\n5,6,")
+    r = run_eval(*args)
+    assert r.exit_code == 0, r.output
+    assert "tracked 1 sequence(s)" in r.stderr and f"({n - 1} already done, skipped" in r.stderr
+    now = mtimes(ours)
+    assert now["orbitB.txt"] != OLD_MTIME and now["orbitB_time.txt"] != OLD_MTIME
+    assert {k for k, v in now.items() if v == OLD_MTIME} == {f"{s}{x}" for s in names if s != "orbitB"
+                                                            for x in (".txt", "_time.txt")}
+    assert not list(ours.glob(".*.tmp")), "the stale partial file should have been replaced"
+    # deterministic: one worker (here) gives what two workers gave
+    assert (ours / "orbitB.txt").read_text() == original["orbitB.txt"]
+
+    # --force re-tracks all
+    stamp_old(ours)
+    r = run_eval(*args, "--force", "--workers", 2)
+    assert r.exit_code == 0, r.output
+    assert f"tracked {n} sequence(s)" in r.stderr and "skipped" not in r.stderr
+    assert OLD_MTIME not in mtimes(ours).values()
+    assert {k: (ours / k).read_text() for k in original} == original
+
+
+# -- 3. --results-only with --compare: figures derived by hand ------------------------------------
+
+
+def test_results_only_compare_by_hand(tmp_path: Path) -> None:
+    # two sequences of 40x40 boxes moving right/down; T = 10 and 6 frames
+    gt = {
+        "s1": np.array([[10 + 5 * i, 20 + 2 * i, 40, 40] for i in range(10)], dtype=float),
+        "s2": np.array([[100 - 3 * i, 50, 40, 40] for i in range(6)], dtype=float),
+    }
+    dataset = make_synthetic_otb(tmp_path / "synth", gt)
+    trackers = tmp_path / "trackers"
+    for name, seq in gt.items():
+        write_boxes(trackers / "Perfect" / f"{name}.txt", seq)
+        (trackers / "Perfect" / f"{name}_time.txt").write_text("0.01\n" * len(seq))  # 100 FPS
+        write_boxes(trackers / "Shifted" / f"{name}.txt", seq + [20, 0, 0, 0])  # no time file: FPS n/a
+        write_boxes(trackers / "Shifted21" / f"{name}.txt", seq + [21, 0, 0, 0])
+    results = tmp_path / "RESULTS"
+    r = run_eval("--results-only", "--dataset", dataset, "--format", "otb", "--results", results,
+                 *(f"--compare={t}={trackers / t}" for t in ("Perfect", "Shifted", "Shifted21")))
+    assert r.exit_code == 0, r.output
+    s = json.loads((results / "summary.json").read_text())["trackers"]
+    assert list(s) == ["Perfect", "Shifted", "Shifted21"]  # no RESULTS/ettrack: ours is not in the report
+    thresholds = 21  # pysot success thresholds np.arange(0, 1.05, 0.05) = 0, 0.05, ..., 1.0
+
+    # Perfect: IoU = 1 on every frame (frame 0 counts in pysot mode); success(t) = #{IoU > t} / T, strict,
+    # so every threshold but t = 1.0 succeeds: AUC = 20/21. Centre error 0 -> precision@20 px = 1,
+    # normalised error 0 -> norm. precision@0.2 = 1.
+    assert s["Perfect"]["auc"] == pytest.approx(20 / 21)
+    assert s["Perfect"]["precision"] == 1.0 and s["Perfect"]["norm_precision"] == 1.0
+    assert s["Perfect"]["success_curve"] == [1.0] * 20 + [0.0]
+    assert s["Perfect"]["fps"] == pytest.approx(100.0)
+
+    # Shifted by 20 px in x: intersection 20 x 40 = 800, union 1600 + 1600 - 800 = 2400, IoU = 1/3 on every
+    # frame. IoU > t for t = 0, 0.05, ..., 0.30 (7 thresholds; 0.35 > 1/3): AUC = 7/21 = 1/3.
+    # Centre distance exactly 20 px: 20 <= 20 passes, so precision@20 = 1, precision@19 = 0.
+    # Normalised distance 20/40 = 0.5 > 0.2: norm. precision@0.2 = 0.
+    assert s["Shifted"]["auc"] == pytest.approx(7 / thresholds)
+    assert s["Shifted"]["success_curve"] == [1.0] * 7 + [0.0] * 14
+    assert s["Shifted"]["precision"] == 1.0
+    assert s["Shifted"]["precision_curve"][19] == 0.0 and s["Shifted"]["precision_curve"][20] == 1.0
+    assert s["Shifted"]["norm_precision"] == 0.0
+    assert s["Shifted"]["ao"] == pytest.approx(1 / 3)  # pysot mode: mean IoU over all frames
+    assert s["Shifted"]["fps"] is None
+
+    # Shifted by 21 px: IoU = 19*40 / (3200 - 760) = 760/2440 = 0.311 > 0.30: still 7 thresholds, AUC = 1/3;
+    # but distance 21 > 20: precision@20 = 0 (precision@21 = 1).
+    assert s["Shifted21"]["auc"] == pytest.approx(7 / thresholds)
+    assert s["Shifted21"]["ao"] == pytest.approx(760 / 2440)
+    assert s["Shifted21"]["precision"] == 0.0 and s["Shifted21"]["precision_curve"][21] == 1.0
+
+    md = (results / "summary.md").read_text()
+    assert "| Perfect | 95.2 | 100.0 | 100.0 | 100.0 | 2 |" in md
+    assert "| Shifted | 33.3 | 100.0 | 0.0 | n/a | 2 |" in md
+    assert "| Shifted21 | 33.3 | 0.0 | 0.0 | n/a | 2 |" in md
+    per_seq = (results / "per_sequence.md").read_text()
+    assert "| sequence | Perfect AUC | Shifted AUC | Shifted21 AUC |" in per_seq
+    assert "| s1 | 95.2 | 33.3 | 33.3 |" in per_seq and "| s2 | 95.2 | 33.3 | 33.3 |" in per_seq
+    for f in PLOTS:
+        assert (results / f).read_bytes()[:8] == PNG_SIGNATURE, f
+
+
+def test_compare_missing_sequence_and_bad_time_file(tmp_path: Path) -> None:
+    """A compare folder lacking one sequence and with an unparsable time file: reported, no traceback."""
+    gt = {"s1": np.array([[10, 10, 40, 40]] * 5, float), "s2": np.array([[30, 30, 40, 40]] * 5, float)}
+    dataset = make_synthetic_otb(tmp_path / "synth", gt)
+    write_boxes(tmp_path / "T" / "s1.txt", gt["s1"])
+    (tmp_path / "T" / "s1_time.txt").write_text("0.01\nnot a number\n")
+    r = run_eval("--results-only", "--dataset", dataset, "--format", "otb", "--results", tmp_path / "R",
+                 "--compare", f"T={tmp_path / 'T'}")
+    assert r.exit_code == 0, r.output
+    s = json.loads((tmp_path / "R" / "summary.json").read_text())["trackers"]["T"]
+    assert s["n_sequences"] == 1 and s["missing"] == ["s2"] and s["fps"] is None
+    assert s["auc"] == pytest.approx(20 / 21)
+    assert "T: no result for 1 sequence(s): s2" in (tmp_path / "R" / "summary.md").read_text()
+
+
+# -- 4. GOT-10k layout ----------------------------------------------------------------------------
+
+
+def make_got10k(root: Path, seqs: dict[str, tuple[int, int]], crop: tuple[int, int] | None = None) -> Path:
+    """root/<seq>/00000001.jpg.. + groundtruth.txt from demo/orbit frames [start, stop), optionally cropped to WxH."""
+    frames, gt = orbit_frames(), orbit_gt()
+    for name, (start, stop) in seqs.items():
+        d = root / name
+        d.mkdir(parents=True)
+        for i, f in enumerate(frames[start:stop], start=1):
+            img = cv2.imread(str(f))
+            if crop:
+                img = img[: crop[1], : crop[0]]
+            cv2.imwrite(str(d / f"{i:08d}.jpg"), img)
+        (d / "groundtruth.txt").write_text("\n".join(gt[start:stop]) + "\n")
+    (root / "list.txt").write_text("\n".join(seqs) + "\n")
+    return root
+
+
+def test_got10k_layout(ref_export: Path, tmp_path: Path) -> None:
+    names = {"GOT-10k_Val_000001": (0, 8), "GOT-10k_Val_000002": (30, 38)}
+    dataset = make_got10k(tmp_path / "val", names, crop=(319, 239))  # odd sizes: the clip bound must be exact
+    results = tmp_path / "RESULTS"
+    r = run_eval("--onnx", ref_export, "--dataset", dataset, "--format", "got10k", "--results", results)
+    assert r.exit_code == 0, r.output
+    for n in names:
+        folder = results / "ettrack" / n
+        assert sorted(p.name for p in folder.iterdir()) == [f"{n}_001.txt", f"{n}_time.txt"]
+        lines = result_lines(folder / f"{n}_001.txt")
+        assert len(lines) == 8 and lines[0] == box_line(orbit_gt()[names[n][0]].split(","))
+        assert len(np.loadtxt(folder / f"{n}_time.txt", ndmin=1)) == 8
+    assert not list((results / "ettrack").glob("*.txt"))  # no pysot-style files
+    summary = json.loads((results / "summary.json").read_text())
+    assert summary["mode"] == "got10k"
+    ours = summary["trackers"]["ettrack"]
+    want = expected_summary(dataset, "got10k", results, "ettrack", style="got10k", image_size=(319, 239))
+    for key in ("ao", "sr50", "sr75"):
+        assert 0.0 <= ours[key] <= 1.0
+        assert ours[key] == pytest.approx(want[key], abs=1e-12), key
+    assert ours["n_frames"] == 2 * 7  # frame 0 is not scored
+    md = (results / "summary.md").read_text()
+    assert "| tracker | AO | SR0.5 | SR0.75 |" in md and "| ettrack |" in md
+
+
+def test_got10k_results_only_clips_to_exact_image_size(tmp_path: Path) -> None:
+    # 101x81 frames; gt (60, 20, 40, 40) spans x 60..100, inside the image. The prediction (70, 20, 40, 40)
+    # spans x 70..110 and is clipped to the image (got10k rect_iou, bound = resolution): x 70..101, w = 31.
+    # intersection 30 x 40 = 1200, union 1600 + 31*40 - 1200 = 1640: IoU = 1200/1640 = 0.7317 on frames 1..4
+    # (frame 0 is not scored). AO = 0.7317, SR0.5 = 1, SR0.75 = 0. (A bound of 102x82 would give 1200/1680.)
+    d = tmp_path / "val" / "seq1"
+    d.mkdir(parents=True)
+    for i in range(5):
+        cv2.imwrite(str(d / f"{i + 1:08d}.jpg"), np.full((81, 101, 3), 90, np.uint8))
+    gt = np.array([[60, 20, 40, 40]] * 5, float)
+    write_boxes(d / "groundtruth.txt", gt)
+    write_boxes(tmp_path / "T" / "seq1" / "seq1_001.txt", gt + [10, 0, 0, 0])
+    r = run_eval("--results-only", "--dataset", tmp_path / "val", "--format", "got10k", "--results",
+                 tmp_path / "R", "--compare", f"T={tmp_path / 'T'}")
+    assert r.exit_code == 0, r.output
+    s = json.loads((tmp_path / "R" / "summary.json").read_text())["trackers"]["T"]
+    assert s["n_frames"] == 4
+    assert s["ao"] == pytest.approx(1200 / 1640, abs=1e-9)
+    assert s["sr50"] == 1.0 and s["sr75"] == 0.0
+
+
+# -- 5. bad input ---------------------------------------------------------------------------------
+
+
+@pytest.fixture
+def small_otb(tmp_path: Path) -> Path:
+    root = tmp_path / "ds"
+    make_otb_seq(root, "orbitA", 0, 5)
+    return root
+
+
+def test_unknown_format(small_otb: Path, tmp_path: Path) -> None:
+    r = run_eval("--results-only", "--dataset", small_otb, "--format", "mot17", "--results", tmp_path / "R")
+    assert_error(r, 2, "Invalid value for '--format'", "mot17")
+
+
+def test_dataset_without_sequences(tmp_path: Path) -> None:
+    empty = tmp_path / "empty_ds"
+    (empty / "not_a_sequence").mkdir(parents=True)
+    r = run_eval("--onnx", tmp_path / "onnx", "--dataset", empty, "--format", "otb", "--results", tmp_path / "R")
+    assert_error(r, 2, "ettrack-eval: error: ", "no otb sequences found", str(empty))
+    assert not (tmp_path / "R").exists()
+
+
+def test_missing_onnx(small_otb: Path, tmp_path: Path) -> None:
+    r = run_eval("--dataset", small_otb, "--format", "otb", "--results", tmp_path / "R")
+    assert_error(r, 2, "ettrack-eval: error: ", "--onnx", "--results-only")
+
+
+def test_bad_onnx_folder(small_otb: Path, tmp_path: Path) -> None:
+    bad = tmp_path / "not_an_export"
+    bad.mkdir()
+    (bad / "template.onnx").write_bytes(b"junk")
+    r = run_eval("--onnx", bad, "--dataset", small_otb, "--format", "otb", "--results", tmp_path / "R")
+    assert_error(r, 2, "ettrack-eval: error: ", "manifest.json", str(bad))
+    r = run_eval("--onnx", tmp_path / "nowhere", "--dataset", small_otb, "--format", "otb", "--results", tmp_path / "R")
+    assert_error(r, 2, "ONNX folder not found", "nowhere")
+    assert not (tmp_path / "R" / "ettrack").exists()
+
+
+@pytest.mark.parametrize("value, needle", [
+    ("Perfect", "--compare takes NAME=DIR"),
+    ("=somewhere", "--compare takes NAME=DIR"),
+    ("Perfect=", "--compare takes NAME=DIR"),
+    ("Perfect=/no/such/folder", "is not a folder of results"),
+])
+def test_malformed_compare(small_otb: Path, tmp_path: Path, value: str, needle: str) -> None:
+    r = run_eval("--results-only", "--dataset", small_otb, "--format", "otb", "--results", tmp_path / "R",
+                 "--compare", value)
+    assert_error(r, 2, "ettrack-eval: error: ", needle)
+
+
+def test_results_only_with_nothing_to_evaluate(small_otb: Path, tmp_path: Path) -> None:
+    r = run_eval("--results-only", "--dataset", small_otb, "--format", "otb", "--results", tmp_path / "R")
+    assert_error(r, 2, "nothing to evaluate")
+
+
+def test_bad_sequences_fail_alone(ref_export: Path, tmp_path: Path) -> None:
+    root = tmp_path / "ds"
+    make_otb_seq(root, "good", 0, 10)
+    bad_count = make_otb_seq(root, "badcount", 10, 20)
+    (bad_count / "groundtruth_rect.txt").write_text("\n".join(orbit_gt()[10:19]) + "\n")  # 9 boxes, 10 frames
+    garbage = make_otb_seq(root, "garbage", 20, 30)
+    (garbage / "img" / "0005.jpg").write_bytes(b"\xff\xd8 this is not a JPEG " * 10)
+    results = tmp_path / "RESULTS"
+    r = run_eval("--onnx", ref_export, "--dataset", root, "--format", "otb", "--results", results, "--workers", 2)
+    assert r.exit_code == EXIT_PARTIAL, r.output
+    assert "ettrack-eval: 2 sequence(s) failed" in r.stderr
+    assert "sequence badcount: 10 frames but 9 ground-truth boxes" in r.stderr
+    assert "sequence garbage: cannot read image" in r.stderr and "0005.jpg" in r.stderr
+
+    md = (results / "summary.md").read_text()
+    failed = md.split("## Failed sequences", 1)[1]
+    assert "* badcount: 10 frames but 9 ground-truth boxes" in failed
+    assert "* garbage: cannot read image" in failed
+    summary = json.loads((results / "summary.json").read_text())
+    assert sorted(f[0] for f in summary["failed"]) == ["badcount", "garbage"]
+
+    # the good sequence is tracked, written and scored; the broken ones leave nothing behind
+    assert sorted(p.name for p in (results / "ettrack").iterdir()) == ["good.txt", "good_time.txt"]
+    assert len(result_lines(results / "ettrack" / "good.txt")) == 10
+    ours = summary["trackers"]["ettrack"]
+    assert ours["n_sequences"] == 1 and ours["missing"] == []  # garbage is listed once, under failed
+    assert ours["auc"] == pytest.approx(expected_summary(root, "otb", results, "ettrack")["auc"], abs=1e-12)
+    assert [s["name"] for s in json.loads((results / "per_sequence.json").read_text())["ettrack"]] == ["good"]
+
+
+# -- 6. VOT format from the shared vot_bag --------------------------------------------------------
+
+
+def test_vot_bag(ref_export: Path, tmp_path: Path) -> None:
+    src = need(VOT_BAG)
+    n = 15
+    color = tmp_path / "vot" / "bag" / "color"
+    color.mkdir(parents=True)
+    cap = cv2.VideoCapture(str(src / "bag.avi"))
+    try:
+        for i in range(1, n + 1):
+            ok, frame = cap.read()
+            assert ok, f"bag.avi: frame {i} unreadable"
+            cv2.imwrite(str(color / f"{i:08d}.jpg"), frame)
+    finally:
+        cap.release()
+    polygons = (src / "groundtruth_polygon.txt").read_text().splitlines()[:n]
+    (tmp_path / "vot" / "bag" / "groundtruth.txt").write_text("\n".join(polygons) + "\n")
+    results = tmp_path / "RESULTS"
+    r = run_eval("--onnx", ref_export, "--dataset", tmp_path / "vot", "--format", "vot", "--results", results,
+                 "--sequences", "bag")
+    assert r.exit_code == 0, r.output
+    lines = result_lines(results / "ettrack" / "bag.txt")
+    assert len(lines) == n
+    seq = load_dataset(tmp_path / "vot", "vot").sequences[0]
+    assert lines[0] == box_line(seq.init_box)  # the polygon's axis-aligned box (pysot convention)
+    assert len(np.loadtxt(results / "ettrack" / "bag_time.txt", ndmin=1)) == n
+    s = json.loads((results / "summary.json").read_text())
+    assert s["dataset"] == "vot" and s["mode"] == "pysot"
+    assert s["trackers"]["ettrack"]["auc"] == pytest.approx(
+        expected_summary(tmp_path / "vot", "vot", results, "ettrack")["auc"], abs=1e-12)
+
+
+def test_damaged_result_is_retracked_not_fatal(tmp_path):
+    """A result file with the right line count but unparsable content counts as not done."""
+    from ettrack.runtime.evaluate import ResultLayout
+
+    layout = ResultLayout(tmp_path, "t")
+    (tmp_path / "t").mkdir()
+    (tmp_path / "t" / "s.txt").write_text("1,2,3,4\nnot,a,box,here\n")
+    assert not layout.is_done("s", 2)
+    (tmp_path / "t" / "s.txt").write_text("1,2,3,4\n5,6,7,8\n")
+    assert layout.is_done("s", 2) and not layout.is_done("s", 3)
