@@ -80,6 +80,7 @@ Layouts (``root`` is what the user passes; ``<seq>`` a sequence folder):
 from __future__ import annotations
 
 import math
+import os
 import re
 from dataclasses import dataclass, field
 from functools import partial
@@ -180,6 +181,12 @@ UAV123_SPLITS: dict[str, tuple[int, int]] = {
 # --------------------------------------------------------------------------- #
 # Public data types
 # --------------------------------------------------------------------------- #
+
+
+
+def _own_name(path: Path) -> str:
+    """A folder's name as given (a symlinked sequence keeps its link's name), '.' and '..' made absolute."""
+    return Path(os.path.abspath(path)).name
 
 
 @dataclass(eq=False)
@@ -541,7 +548,7 @@ def _is_blank(path: Path) -> bool:
 
 
 def _otb_candidates(d: Path) -> list[_Candidate]:
-    folder = d.resolve().name
+    folder = _own_name(d)
     gts: list[tuple[str, Path]] = []
     plain = d / "groundtruth_rect.txt"
     if plain.is_file():
@@ -586,7 +593,7 @@ def _read_otb_tags(d: Path) -> list[str]:
 def _load_otb(d: Path, gt_path: Path, name: str) -> Sequence:
     frames = _images(_img_dir(d))
     gt = _gt(gt_path)
-    rng = OTB_FRAME_RANGES.get(d.resolve().name.lower())
+    rng = OTB_FRAME_RANGES.get(_own_name(d).lower())
     if rng is not None:
         frames, gt = _apply_otb_range(frames, gt, rng)
     return _make_sequence(name, frames, gt, gt_path, path=d, tags=_read_otb_tags(d))
@@ -840,14 +847,14 @@ def _folder_gt(d: Path) -> Path | None:
 def _discover_folder(root: Path) -> list[_Candidate]:
     out = [_Candidate(d.name, (), partial(_load_folder, d), d) for d in _dirs(root) if _folder_gt(d) is not None]
     if not out and _folder_gt(root) is not None:
-        out = [_Candidate(root.resolve().name, (), partial(_load_folder, root), root)]
+        out = [_Candidate(_own_name(root), (), partial(_load_folder, root), root)]
     return out
 
 
 def _load_folder(d: Path) -> Sequence:
     gt_path = _folder_gt(d)
     assert gt_path is not None
-    return _make_sequence(d.resolve().name, _images(_img_dir(d)), _gt(gt_path), gt_path, path=d)
+    return _make_sequence(_own_name(d), _images(_img_dir(d)), _gt(gt_path), gt_path, path=d)
 
 
 _DISCOVER: dict[str, Callable[[Path], list[_Candidate]]] = {

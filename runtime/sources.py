@@ -21,6 +21,7 @@ should check it after the loop, e.g. to warn and exit non-zero.
 from __future__ import annotations
 
 import math
+import os
 import re
 from pathlib import Path
 from typing import Iterator
@@ -346,8 +347,8 @@ def open_source(spec: str | Path) -> FrameSource:
     if path.is_dir():
         img = path / "img"
         if img.is_dir():
-            return ImageFolderSource(img, name=path.resolve().name)
-        return ImageFolderSource(path, name=path.resolve().name)
+            return ImageFolderSource(img, name=Path(os.path.abspath(path)).name)
+        return ImageFolderSource(path, name=Path(os.path.abspath(path)).name)
     if path.exists():
         if not path.is_file():
             raise InputError(f"not a video file or folder: {path}")

@@ -532,3 +532,19 @@ def test_real_vot_bag(tmp_path: Path) -> None:
     ratio = gt[:, 2] * gt[:, 3] / (rects[:, 2] * rects[:, 3])
     assert 0.4 < ratio.min() < 0.5 and ratio.max() < 1.05
     assert seq.init_box == pytest.approx((312.642051, 146.887786, 106.130898, 96.414429), abs=1e-6)
+
+
+def test_symlinked_sequence_keeps_its_link_name(tmp_path):
+    import cv2
+    import numpy as np
+
+    from ettrack.runtime.datasets import load_dataset
+
+    real = tmp_path / "store" / "real_name"
+    (real / "img").mkdir(parents=True)
+    for i in range(3):
+        cv2.imwrite(str(real / "img" / f"{i + 1:04d}.jpg"), np.zeros((20, 20, 3), np.uint8))
+    (real / "groundtruth_rect.txt").write_text("1,1,5,5\n" * 3)
+    (tmp_path / "ds").mkdir()
+    (tmp_path / "ds" / "Alias").symlink_to(real, target_is_directory=True)
+    assert [s.name for s in load_dataset(tmp_path / "ds", "otb").sequences] == ["Alias"]
