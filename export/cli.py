@@ -1,4 +1,4 @@
-"""``ettrack-export CKPT OUTDIR``."""
+"""``ettrack-export CKPT OUTDIR [--int8 [--calibration SPEC]...]``."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import click
 
 from ettrack.runtime.errors import EttrackError
 
-from .exporter import ExportConfig, run_export
+from .exporter import ExportConfig, ExportError, run_export
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
@@ -18,17 +18,49 @@ from .exporter import ExportConfig, run_export
 @click.option("--no-verify", is_flag=True, help="Skip the onnxruntime-vs-PyTorch parity check.")
 @click.option("--color", type=click.Choice(["bgr", "rgb"]), default="bgr", show_default=True,
               help="Channel order of the uint8 pixels the graphs will take.")
-def main(checkpoint: Path, out_dir: Path, no_verify: bool, color: str) -> None:
+@click.option("--int8", "int8", is_flag=True,
+              help="Also write the int8 variant (onnxruntime static quantization, QDQ, calibrated on real clips); "
+                   "ettrack-track --precision int8 runs it.")
+@click.option("--calibration", "calibration", multiple=True, metavar="SPEC",
+              help="Calibration clip for --int8 (repeatable): a sequence folder (img/ + groundtruth_rect.txt or "
+                   "groundtruth.txt), or PATH@x,y,w,h for a video or image folder and the first frame's box. "
+                   "Default: demo/orbit in the current folder.")
+@click.option("--calibration-frames", type=click.IntRange(min=2), default=None,
+              help="Track at most this many frames of each calibration clip (default: all).")
+def main(checkpoint: Path, out_dir: Path, no_verify: bool, color: str, int8: bool,
+         calibration: tuple[str, ...], calibration_frames: int | None) -> None:
     """Export an E.T.Track checkpoint to template.onnx + search.onnx + manifest.json in OUT_DIR."""
     config = ExportConfig(checkpoint=checkpoint, out_dir=out_dir, color=color, verify=not no_verify)
     try:
+        sources = None
+        if calibration and not int8:
+            raise ExportError("--calibration is only used with --int8")
+        if int8:
+            from .quantize import CalibrationSource, default_calibration_sources
+
+            # Checked before the fp32 export, so a bad clip fails in a second, not after it.
+            sources = ([CalibrationSource.parse(s, calibration_frames) for s in calibration] if calibration
+                       else [CalibrationSource(s.path, s.box, calibration_frames) for s in default_calibration_sources()])
+            for s in sources:
+                s.open()[0].close()
         manifest = run_export(config)
+        if sources is not None:
+            from .quantize import add_int8_variant
+
+            try:
+                variant = add_int8_variant(out_dir, sources)
+            except EttrackError as e:
+                raise ExportError(f"int8 variant not added ({e}); the fp32 export in {out_dir} is complete") from None
     except EttrackError as e:
         click.echo(f"ettrack-export: error: {e}", err=True)
         sys.exit(e.exit_code)
     parity = manifest["parity"]
     figure = "skipped" if parity.get("skipped") else f"max abs {parity['max_abs']:.3g}"
-    click.echo(f"exported to {out_dir} (parity {figure})")
+    line = f"exported to {out_dir} (parity {figure})"
+    if sources is not None:
+        p = variant["parity"]
+        line += f"; int8 variant: cls max abs {p['cls_max_abs']:.3g}, reg max abs {p['reg_max_abs']:.3g} vs fp32"
+    click.echo(line)
 
 
 if __name__ == "__main__":

@@ -172,22 +172,27 @@ def _tensor_specs(model: onnx.ModelProto, which: str, layouts: dict[str, str]) -
     return out
 
 
+LAYOUTS = {
+    TEMPLATE_IN: "NHWC", SEARCH_IN: "NHWC", TEMPLATE_OUT: "NCHW", SEARCH_FEATURES_IN: "NCHW",
+    CLS_OUT: "NCHW", REG_OUT: "NCHW",
+}
+
+
+def graph_spec(path: Path) -> dict[str, Any]:
+    """The manifest entry of one graph file: name, sha256, inputs and outputs (dtype, shape, layout)."""
+    m = onnx.load(path, load_external_data=False)
+    return {
+        "file": path.name,
+        "sha256": file_sha256(path),
+        "inputs": _tensor_specs(m, "inputs", LAYOUTS),
+        "outputs": _tensor_specs(m, "outputs", LAYOUTS),
+    }
+
+
 def build_manifest(
     config: ExportConfig, export_id: str, template_path: Path, search_path: Path, parity: dict[str, Any] | None
 ) -> dict[str, Any]:
-    layouts = {
-        TEMPLATE_IN: "NHWC", SEARCH_IN: "NHWC", TEMPLATE_OUT: "NCHW", SEARCH_FEATURES_IN: "NCHW",
-        CLS_OUT: "NCHW", REG_OUT: "NCHW",
-    }
-    graphs = {}
-    for role, path in (("template", template_path), ("search", search_path)):
-        m = onnx.load(path, load_external_data=False)
-        graphs[role] = {
-            "file": path.name,
-            "sha256": file_sha256(path),
-            "inputs": _tensor_specs(m, "inputs", layouts),
-            "outputs": _tensor_specs(m, "outputs", layouts),
-        }
+    graphs = {"template": graph_spec(template_path), "search": graph_spec(search_path)}
     p = config.params
     return {
         "format_version": FORMAT_VERSION,
