@@ -54,16 +54,18 @@ train-demo: $(TRAIN_STAMP)
 	@echo
 	@echo "Trained weights: $(TRAIN_OUT)/weights.pth (log: train_log.json, figures: summary.json, eval/summary.md)"
 
-# The full benchmark: export the fixture checkpoint (random weights, the official architecture),
-# then every row on the shared bag clip (held out from calibration), a 10,000-frame soak and the peers.
+# The full benchmark: export the fixture checkpoint (random weights, the official architecture) with the
+# int8 variant calibrated on demo/orbit and, when present, otb_crossing; then every row on the shared bag
+# clip (held out from calibration), a 10,000-frame soak and the peers.
 SHARED ?= ../shared
 BENCH := bench_out
 BENCH_CKPT := $(if $(wildcard $(SHARED)/fixtures/ref_ckpt.pth),$(SHARED)/fixtures/ref_ckpt.pth,$(BENCH)/untrained_random.pth)
+BENCH_CALIB := --calibration demo/orbit $(if $(wildcard $(SHARED)/data/otb_crossing),--calibration $(SHARED)/data/otb_crossing)
 BENCH_PEERS := $(if $(wildcard $(SHARED)/peers/nanotrack_backbone_sim.onnx),--peer nanotrack=$(SHARED)/peers --peer vittrack=$(SHARED)/peers/object_tracking_vittrack_2023sep.onnx)
 
 bench: setup
 	test -f $(BENCH_CKPT) || $(PY) scripts/make_random_checkpoint.py $(BENCH_CKPT)
-	$(VENV)/bin/ettrack-export $(BENCH_CKPT) $(BENCH)/onnx
+	$(VENV)/bin/ettrack-export $(BENCH_CKPT) $(BENCH)/onnx --int8 $(BENCH_CALIB)
 	$(VENV)/bin/ettrack-bench --onnx $(BENCH)/onnx --checkpoint $(BENCH_CKPT) --soak 10000 $(BENCH_PEERS) \
 		--json bench/results/latest.json --markdown bench/results/latest.md
 
