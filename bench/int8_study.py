@@ -52,8 +52,10 @@ def candidates() -> dict[str, Any]:
     keep_dw = keep + ("exemplar_dw",)
     mm_groups = ("feedforward", "dynamic_pw", "correlation")
     # The conv-quantizing rows are about latency; they run without smoothing, as first measured.
-    conv = dict(smooth=None, float_outputs=())
-    mm = dict(op_types=("MatMul",), float_groups=keep_dw, smooth=None)
+    # (these rows ran with quant_pre_process, as first measured; the default does without: no effect)
+    conv = dict(smooth=None, float_outputs=(), preprocess=True)
+    mm = dict(op_types=("MatMul",), float_groups=keep_dw, smooth=None, preprocess=True)
+    pre = dict(preprocess=True)
     d = DEFAULT_CONFIG
     return {
         # everything quantize_static quantizes by default (every supported op type), nothing kept in float
@@ -64,15 +66,15 @@ def candidates() -> dict[str, Any]:
         # + the exemplar depthwise conv (E outputs per channel: a slow int8 kernel) in float
         "conv_matmul_keep_dw": QuantConfig(op_types=("Conv", "MatMul"), float_groups=keep_dw, **conv),
         # + MatMul outputs float (-> MatMulIntegerToFloat, multi-threaded; QLinearMatMul is not)
-        "conv_matmul_keep_dw_mmf": QuantConfig(op_types=("Conv", "MatMul"), float_groups=keep_dw, smooth=None),
+        "conv_matmul_keep_dw_mmf": QuantConfig(op_types=("Conv", "MatMul"), float_groups=keep_dw, smooth=None, **pre),
         # pointwise convs only (every depthwise conv float)
         "pwconv_matmul_mmf": QuantConfig(op_types=("Conv", "MatMul"), float_groups=keep_dw + ("depthwise",),
-                                         smooth=None),
+                                         smooth=None, **pre),
         # the whole backbone int8 (SiLU, SE gates, adds as QLinear ops) + the MatMuls
-        "backbone_all_ops": QuantConfig(op_types=ALL_QUANTIZABLE, float_groups=keep_dw, smooth=None,
+        "backbone_all_ops": QuantConfig(op_types=ALL_QUANTIZABLE, float_groups=keep_dw, smooth=None, **pre,
                                         int8_groups=mm_groups + ("backbone",)),
         # MatMuls + the separable conv blocks of both branches
-        "matmul_branch_convs": QuantConfig(op_types=("Conv", "MatMul"), float_groups=keep_dw, smooth=None,
+        "matmul_branch_convs": QuantConfig(op_types=("Conv", "MatMul"), float_groups=keep_dw, smooth=None, **pre,
                                            int8_groups=mm_groups + ("branch_convs",)),
         # MatMul only (feed-forward, dynamic pointwise, correlation), every conv fp32
         "matmul": QuantConfig(**mm),
@@ -86,7 +88,7 @@ def candidates() -> dict[str, Any]:
         "default_smooth0.8": replace(d, smooth=0.8),
         "default_attention_int8": replace(d, float_groups=("correlation",)),
         "default_per_tensor": replace(d, per_channel=False),
-        "default_no_preprocess": replace(d, preprocess=False),
+        "default_preprocess": replace(d, preprocess=True),
         "default_percentile": replace(d, method="percentile"),
         "default_entropy": replace(d, method="entropy"),
         "default_int8_template": replace(d, quantize_template=True),
@@ -315,9 +317,10 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     for name, cfg in configs.items():
         t1 = time.perf_counter()
         for role, src, role_feeds in (("search", s_fp32, feeds), ("template", t_fp32, None)):
-            if role == "template" and not cfg.quantize_template:
-                continue
-            if role_feeds is None:
+            if role == "template":
+                if not cfg.quantize_template:
+                    continue
+                cfg = cfg.for_template()
                 role_feeds = template_feeds(calib, t_name)
             pkey = (cfg.preprocess, cfg.smooth, role)
             if pkey not in prepared:
@@ -420,6 +423,8 @@ def print_table(result: dict[str, Any]) -> None:
     widths = [max(len(str(x)) for x in col) for col in zip(head, *rows)]
     for row in [head] + rows:
         print("  ".join(str(x).rjust(w) if i else str(x).ljust(w) for i, (x, w) in enumerate(zip(row, widths))))
+    for th, lat in result.get("template_latency", {}).items():
+        print(f"template graph, {th} thread(s): " + ", ".join(f"{k} {v['median_ms']:.2f} ms" for k, v in lat.items()))
 
 
 if __name__ == "__main__":

@@ -12,10 +12,11 @@
    serves are calibrated. Every ``holdout_every``-th pair is held out of
    calibration and used to measure the int8 graph against the fp32 one.
 2. **Quantization** (:func:`prepare_graph`, :func:`calibrate`,
-   :func:`quantize_graph`): ``quant_pre_process``; SmoothQuant on the
-   feed-forward's first MatMul (its input, a LayerNorm output, has channel
-   ranges that differ by 10-30x; migrating them into the weights is exact in
-   float and cuts the int8 error ~8x); calibration of the tensor ranges; then
+   :func:`quantize_graph`): optionally ``quant_pre_process`` (off by default:
+   it changed nothing measurable); SmoothQuant on the feed-forward's first
+   MatMul (its input, a LayerNorm output, has channel ranges that differ by
+   10-30x; migrating them into the weights is exact in float and cut the mean
+   int8 error of cls ~5x); calibration of the tensor ranges (MinMax); then
    ``quantize_static`` in QDQ format, uint8 activations, per-channel int8
    weights. Only the op types of :attr:`QuantConfig.op_types` are quantized
    (default: MatMul, whose outputs stay float so onnxruntime runs them as
@@ -490,7 +491,9 @@ class QuantConfig:
 
     method: str = "minmax"  # minmax | percentile | entropy
     percentile: float = 99.999
-    preprocess: bool = True  # quant_pre_process before calibration
+    # quant_pre_process before calibration: measured no effect (same ranges on the MatMul inputs, same
+    # latency), so off by default
+    preprocess: bool = False
     per_channel: bool = True
     op_types: tuple[str, ...] = ("MatMul",)
     # (with only MatMul quantized, the groups without MatMuls, e.g. heads or se, are float anyway)
@@ -503,8 +506,16 @@ class QuantConfig:
     smooth: float | None = 0.5
     # when set, only the nodes of these groups are quantized (then float_groups are taken out of them)
     int8_groups: tuple[str, ...] | None = None
+    # The template graph (the backbone alone, run once per target) holds no MatMul: quantizing it means
+    # its convs, measured slower than fp32 (bench/int8_study.py), so it stays fp32 unless asked.
     quantize_template: bool = False
+    template_op_types: tuple[str, ...] = ("Conv",)
     reduce_range: bool = False
+
+    def for_template(self) -> QuantConfig:
+        """The config applied to the template graph: its own op types, nothing smoothed or kept float."""
+        return replace(self, op_types=self.template_op_types, float_groups=(), float_outputs=(), smooth=None,
+                       int8_groups=None)
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -522,6 +533,7 @@ class QuantConfig:
         d = asdict(self)
         d["op_types"], d["float_groups"] = list(self.op_types), list(self.float_groups)
         d["float_outputs"] = list(self.float_outputs)
+        d["template_op_types"] = list(self.template_op_types)
         if self.int8_groups is None:
             del d["int8_groups"]
         else:
@@ -925,8 +937,8 @@ def add_int8_variant(
         if config.quantize_template:
             with _step(progress, f"int8 {next(steps)}", total, "quantizing the template graph"):
                 t_tmp = work / TEMPLATE_INT8_FILE
-                quantize_graph(out_dir / t_spec.file, t_tmp, config, work, feeds=template_feeds(calib, t_name),
-                               export_id=manifest.export_id, role="template")
+                quantize_graph(out_dir / t_spec.file, t_tmp, config.for_template(), work,
+                               feeds=template_feeds(calib, t_name), export_id=manifest.export_id, role="template")
         with _step(progress, f"int8 {next(steps)}", total, "checking int8 against fp32 (held-out crops, tracking)"):
             check = held if held.searches else calib
             parity: dict[str, Any] = {
