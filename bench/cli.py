@@ -21,6 +21,7 @@ import numpy as np
 
 from ettrack.runtime.errors import EttrackError, InputError
 from ettrack.runtime.manifest import load_manifest
+from ettrack.runtime.metrics import iou
 from ettrack.runtime.session import GraphPair, SessionConfig
 from ettrack.runtime.tracker import MultiTracker, Tracker
 
@@ -67,8 +68,8 @@ def bench_backend(name: str, threads: int, backend, clip: M.Clip, plan: Plan, re
     row: dict = {"variant": name, "threads": threads}
     recorder = M.RecordingBackend(backend)
     run = M.track_clip(Tracker(backend=recorder), clip, plan.clip_frames)
-    z = recorder.templates[0]
-    feats, x = recorder.searches[0]
+    z = recorder.templates[0][None]
+    feats, x = (a[None] for a in recorder.searches[0])
     row["template"] = M.stats_ms(M.time_calls(lambda: backend.template_features(z), plan.repeats))
     row["search"] = M.stats_ms(M.time_calls(lambda: backend.search_maps(feats, x), plan.repeats))
     size = str(x.shape[1])
@@ -86,7 +87,7 @@ def bench_backend(name: str, threads: int, backend, clip: M.Clip, plan: Plan, re
     }
     if reference is not None:
         row["parity"] = {"against": reference["name"], **M.parity(backend, reference["backend"], reference["crops"])}
-        ious = M.iou_per_frame(run.boxes, reference["boxes"][: len(run.boxes)])
+        ious = iou(run.boxes, reference["boxes"][: len(run.boxes)])
         row["parity"].update({"iou_mean": float(ious.mean()), "iou_min": float(ious.min())})
     row["_boxes"] = run.boxes
     row["_recorder"] = recorder

@@ -16,6 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ettrack.runtime.session import RecordingBackend
 from ettrack.runtime.sources import open_source
 from ettrack.runtime.tracker import MultiTracker, Tracker
 
@@ -71,23 +72,6 @@ def load_clip(path: Path, init_box: Sequence[float] | None = None, max_frames: i
     return Clip(path.stem if path.is_file() else path.name, frames, tuple(float(v) for v in init_box), gt)
 
 
-class RecordingBackend:
-    """Wraps a backend and keeps the crops it is given (to replay real crops through other variants)."""
-
-    def __init__(self, inner) -> None:
-        self.inner, self.params, self.color = inner, inner.params, inner.color
-        self.templates: list[np.ndarray] = []
-        self.searches: list[tuple[np.ndarray, np.ndarray]] = []
-
-    def template_features(self, crops: np.ndarray) -> np.ndarray:
-        self.templates.append(crops.copy())
-        return self.inner.template_features(crops)
-
-    def search_maps(self, features: np.ndarray, crops: np.ndarray):
-        self.searches.append((features.copy(), crops.copy()))
-        return self.inner.search_maps(features, crops)
-
-
 @dataclass
 class TrackRun:
     boxes: np.ndarray
@@ -118,15 +102,6 @@ def track_clip(tracker: Tracker, clip: Clip, frames: int | None = None) -> Track
     return run
 
 
-def iou_per_frame(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    ax2, ay2, bx2, by2 = a[:, 0] + a[:, 2], a[:, 1] + a[:, 3], b[:, 0] + b[:, 2], b[:, 1] + b[:, 3]
-    iw = np.clip(np.minimum(ax2, bx2) - np.maximum(a[:, 0], b[:, 0]), 0, None)
-    ih = np.clip(np.minimum(ay2, by2) - np.maximum(a[:, 1], b[:, 1]), 0, None)
-    inter = iw * ih
-    union = a[:, 2] * a[:, 3] + b[:, 2] * b[:, 3] - inter
-    return np.where(union > 0, inter / np.where(union > 0, union, 1), 0.0)
-
-
 def multi_target_throughput(make_tracker: Callable[[], MultiTracker], clip: Clip, k: int, frames: int) -> float:
     """Targets per second for K targets tracked together (boxes spread around the first one)."""
     x, y, w, h = clip.init_box
@@ -146,12 +121,12 @@ def multi_target_throughput(make_tracker: Callable[[], MultiTracker], clip: Clip
 def parity(backend, reference, crops: RecordingBackend, limit: int = 12) -> dict[str, float]:
     """Max abs difference of features, cls and reg against ``reference`` on recorded real crops."""
     out = {"template_features_max_abs": 0.0, "cls_max_abs": 0.0, "reg_max_abs": 0.0}
-    for z in crops.templates[:limit]:
+    for z in (t[None] for t in crops.templates[:limit]):
         out["template_features_max_abs"] = max(
             out["template_features_max_abs"],
             float(np.abs(backend.template_features(z) - reference.template_features(z)).max()))
     step = max(1, len(crops.searches) // limit)
-    for feats, x in crops.searches[::step][:limit]:
+    for feats, x in ((f[None], c[None]) for f, c in crops.searches[::step][:limit]):
         c, r = backend.search_maps(feats, x)
         rc, rr = reference.search_maps(feats, x)
         out["cls_max_abs"] = max(out["cls_max_abs"], float(np.abs(c - rc).max()))

@@ -42,7 +42,6 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
-import math
 import os
 import tempfile
 from collections import deque
@@ -62,7 +61,8 @@ from ettrack.runtime import track_math as tm
 from ettrack.runtime.boxes import Box, parse_box, read_init_file, validate_box
 from ettrack.runtime.errors import EttrackError
 from ettrack.runtime.manifest import MANIFEST_NAME, load_manifest
-from ettrack.runtime.session import GraphPair, SessionConfig
+from ettrack.runtime.metrics import iou as iou_per_frame
+from ettrack.runtime.session import GraphPair, RecordingBackend, SessionConfig
 from ettrack.runtime.sources import IMAGE_EXTENSIONS, FrameSource, open_source
 from ettrack.runtime.tracker import Tracker
 
@@ -181,45 +181,6 @@ def default_calibration_sources(cwd: Path | None = None) -> list[CalibrationSour
 
 
 # --------------------------------------------------------------------------- recording the fp32 tracker
-
-
-class RecordingBackend:
-    """A tracker backend that forwards to ``inner`` and keeps what the tracker feeds it.
-
-    ``force_size`` makes the tracker use that search size for every target
-    (through ``params.small_target_ratio``), so both sizes can be recorded.
-    Set ``recording = False`` to pass calls through without keeping them.
-    """
-
-    def __init__(self, inner: Any, force_size: int | None = None) -> None:
-        self.inner = inner
-        self.color = inner.color
-        params = inner.params
-        if force_size is not None:
-            if force_size == params.instance_size:
-                params = replace(params, small_target_ratio=0.0)
-            elif force_size == params.small_instance_size:
-                params = replace(params, small_target_ratio=math.inf)
-            else:
-                raise ValueError(
-                    f"search size {force_size} is neither {params.instance_size} nor {params.small_instance_size}"
-                )
-        self.params = params
-        self.recording = True
-        self.templates: list[np.ndarray] = []
-        self.searches: list[tuple[np.ndarray, np.ndarray]] = []
-
-    def template_features(self, crops: np.ndarray) -> np.ndarray:
-        out = self.inner.template_features(crops)
-        if self.recording:
-            self.templates.extend(np.array(c) for c in crops)
-        return out
-
-    def search_maps(self, features: np.ndarray, crops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        out = self.inner.search_maps(features, crops)
-        if self.recording:
-            self.searches.extend((np.array(f, dtype=np.float32), np.array(c)) for f, c in zip(features, crops))
-        return out
 
 
 @dataclass
@@ -786,16 +747,6 @@ def output_difference(
         out[f"{name}_mean_abs"] = total[name] / max(count[name], 1)
         out[f"{name}_fp32_max_abs_value"] = scale[name]
     return out
-
-
-def iou_per_frame(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
-    ax2, ay2, bx2, by2 = a[:, 0] + a[:, 2], a[:, 1] + a[:, 3], b[:, 0] + b[:, 2], b[:, 1] + b[:, 3]
-    iw = np.clip(np.minimum(ax2, bx2) - np.maximum(a[:, 0], b[:, 0]), 0, None)
-    ih = np.clip(np.minimum(ay2, by2) - np.maximum(a[:, 1], b[:, 1]), 0, None)
-    inter = iw * ih
-    union = a[:, 2] * a[:, 3] + b[:, 2] * b[:, 3] - inter
-    return np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
 
 
 # --------------------------------------------------------------------------- the variant
