@@ -22,6 +22,7 @@ import numpy as np
 from ettrack.runtime.errors import EttrackError, InputError
 from ettrack.runtime.manifest import load_manifest
 from ettrack.runtime.metrics import iou
+from ettrack.runtime.peers import parse_peer
 from ettrack.runtime.session import GraphPair, SessionConfig
 from ettrack.runtime.tracker import MultiTracker, Tracker
 
@@ -194,12 +195,8 @@ def run_bench(onnx_dir: Path, checkpoint: Path | None, clip_path: Path, plan: Pl
 def _parse_peers(values: tuple[str, ...]) -> dict[str, Path]:
     peers = {}
     for v in values:
-        name, sep, path = v.partition("=")
-        if not sep or name not in ("nanotrack", "vittrack"):
-            raise InputError(f"--peer takes nanotrack=DIR or vittrack=FILE, got {v!r}")
-        if not Path(path).exists():
-            raise InputError(f"--peer {name}: {path} does not exist")
-        peers[name] = Path(path)
+        spec = parse_peer(v)
+        peers[spec.kind] = spec.path
     return peers
 
 

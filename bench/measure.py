@@ -16,6 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ettrack.runtime.peers import PeerSpec, PeerTracker
 from ettrack.runtime.session import RecordingBackend
 from ettrack.runtime.sources import open_source
 from ettrack.runtime.tracker import MultiTracker, Tracker
@@ -162,22 +163,10 @@ def soak(tracker: Tracker, clip: Clip, frames: int, warmup: int = 50) -> dict[st
 
 
 def peer_fps(kind: str, path: Path, clip: Clip, frames: int | None = None) -> dict[str, float]:
-    """OpenCV's own trackers on the same in-memory clip: NanoTrack (a folder with its two graphs) or VitTrack."""
-    if hasattr(cv2, "utils") and hasattr(cv2.utils, "logging"):
-        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
-    if kind == "nanotrack":
-        p = cv2.TrackerNano_Params()
-        p.backbone = str(path / "nanotrack_backbone_sim.onnx")
-        p.neckhead = str(path / "nanotrack_head_sim.onnx")
-        tracker = cv2.TrackerNano_create(p)
-    elif kind == "vittrack":
-        p = cv2.TrackerVit_Params()
-        p.net = str(path if path.is_file() else path / "object_tracking_vittrack_2023sep.onnx")
-        tracker = cv2.TrackerVit_create(p)
-    else:
-        raise ValueError(f"unknown peer {kind!r} (nanotrack or vittrack)")
+    """OpenCV's own trackers (:mod:`ettrack.runtime.peers`) on the same in-memory clip: update() time only."""
+    tracker = PeerTracker(PeerSpec(kind, Path(path)))
     fr = clip.frames[: frames or len(clip.frames)]
-    tracker.init(fr[0], tuple(int(round(v)) for v in clip.init_box))
+    tracker.init(fr[0], clip.init_box)
     times = []
     for f in fr[1:]:
         t0 = time.perf_counter()

@@ -1,4 +1,9 @@
-"""``ettrack-export CKPT OUTDIR [--int8 [--calibration SPEC]...]``."""
+"""``ettrack-export [CKPT] OUTDIR [--int8 [--calibration SPEC]...]``.
+
+Without CKPT the embedded default is exported: ettrack's demo weights
+(``ettrack.model.DEMO_WEIGHTS``, trained on synthetic data by ``make train-demo``),
+with a notice saying so.
+"""
 
 from __future__ import annotations
 
@@ -13,8 +18,7 @@ from .exporter import ExportConfig, ExportError, run_export
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
-@click.argument("checkpoint", type=click.Path(path_type=Path))
-@click.argument("out_dir", type=click.Path(path_type=Path))
+@click.argument("paths", nargs=-1, required=True, metavar="[CHECKPOINT] OUT_DIR", type=click.Path(path_type=Path))
 @click.option("--no-verify", is_flag=True, help="Skip the onnxruntime-vs-PyTorch parity check.")
 @click.option("--color", type=click.Choice(["bgr", "rgb"]), default="bgr", show_default=True,
               help="Channel order of the uint8 pixels the graphs will take.")
@@ -27,11 +31,27 @@ from .exporter import ExportConfig, ExportError, run_export
                    "Default: demo/orbit in the current folder.")
 @click.option("--calibration-frames", type=click.IntRange(min=2), default=None,
               help="Track at most this many frames of each calibration clip (default: all).")
-def main(checkpoint: Path, out_dir: Path, no_verify: bool, color: str, int8: bool,
+def main(paths: tuple[Path, ...], no_verify: bool, color: str, int8: bool,
          calibration: tuple[str, ...], calibration_frames: int | None) -> None:
-    """Export an E.T.Track checkpoint to template.onnx + search.onnx + manifest.json in OUT_DIR."""
-    config = ExportConfig(checkpoint=checkpoint, out_dir=out_dir, color=color, verify=not no_verify)
+    """Export an E.T.Track checkpoint to template.onnx + search.onnx + manifest.json in OUT_DIR.
+
+    Without CHECKPOINT, exports the demo weights shipped with ettrack (trained on
+    synthetic data: for trying the tools; export the official checkpoint for real use).
+    """
     try:
+        if len(paths) > 2:
+            raise ExportError(f"expected [CHECKPOINT] OUT_DIR, got {len(paths)} paths")
+        if len(paths) == 2:
+            checkpoint, out_dir = paths
+        else:
+            from ettrack.model import DEMO_WEIGHTS
+
+            checkpoint, out_dir = DEMO_WEIGHTS, paths[0]
+            if not checkpoint.is_file():
+                raise ExportError(f"no checkpoint given and the demo weights are not installed ({checkpoint}); "
+                                  "give the checkpoint to export")
+            click.echo(f"ettrack-export: no checkpoint given: exporting the demo weights ({checkpoint})", err=True)
+        config = ExportConfig(checkpoint=checkpoint, out_dir=out_dir, color=color, verify=not no_verify)
         sources = None
         if calibration and not int8:
             raise ExportError("--calibration is only used with --int8")
@@ -61,6 +81,8 @@ def main(checkpoint: Path, out_dir: Path, no_verify: bool, color: str, int8: boo
         p = variant["parity"]
         line += f"; int8 variant: cls max abs {p['cls_max_abs']:.3g}, reg max abs {p['reg_max_abs']:.3g} vs fp32"
     click.echo(line)
+    if manifest["checkpoint"].get("note"):
+        click.echo(f"note: {manifest['checkpoint']['note']}")
 
 
 if __name__ == "__main__":

@@ -24,7 +24,7 @@ import onnxruntime as ort
 import torch
 from torch.export import Dim
 
-from ettrack.model import ETTrack, load_model, sha256_of
+from ettrack.model import ETTrack, checkpoint_note, load_model, sha256_of
 from ettrack.runtime.errors import EttrackError
 from ettrack.runtime.manifest import EXPORT_ID_KEY, FORMAT_VERSION, GRAPH_ROLE_KEY, MANIFEST_NAME, file_sha256
 from ettrack.runtime.params import TrackerParams
@@ -178,6 +178,15 @@ LAYOUTS = {
 }
 
 
+def _checkpoint_entry(path: Path) -> dict[str, Any]:
+    """The manifest's record of the checkpoint: file, sha256 and, when it carries one, its note."""
+    entry: dict[str, Any] = {"file": path.name, "sha256": sha256_of(path)}
+    note = checkpoint_note(path)
+    if note:
+        entry["note"] = note
+    return entry
+
+
 def graph_spec(path: Path) -> dict[str, Any]:
     """The manifest entry of one graph file: name, sha256, inputs and outputs (dtype, shape, layout)."""
     m = onnx.load(path, load_external_data=False)
@@ -222,7 +231,7 @@ def build_manifest(
                             f"else {p.instance_size}; one graph serves both (symbolic spatial size S)",
         "stride": p.stride,
         "tracker": p.to_dict(),
-        "checkpoint": {"file": config.checkpoint.name, "sha256": sha256_of(config.checkpoint)},
+        "checkpoint": _checkpoint_entry(config.checkpoint),
         "exporter": {"api": EXPORTER, "opset": OPSET},
         "versions": {
             "ettrack": _ettrack_version(),

@@ -1,6 +1,16 @@
 """ettrack.model: the faithful PyTorch definition of E.T.Track and its checkpoint loader."""
 
-from .checkpoint import CheckpointError, load_model, read_state_dict, save_checkpoint, sha256_of
+from .checkpoint import (
+    DEMO_NOTE,
+    DEMO_WEIGHTS,
+    CheckpointError,
+    checkpoint_note,
+    load_model,
+    read_state_dict,
+    save_checkpoint,
+    sha256_of,
+)
 from .ettrack import ETTrack
 
-__all__ = ["ETTrack", "CheckpointError", "load_model", "read_state_dict", "save_checkpoint", "sha256_of"]
+__all__ = ["ETTrack", "CheckpointError", "DEMO_NOTE", "DEMO_WEIGHTS", "checkpoint_note", "load_model", "read_state_dict",
+           "save_checkpoint", "sha256_of"]

@@ -19,6 +19,16 @@ class CheckpointError(EttrackError):
     """The checkpoint is missing, unreadable or of another architecture."""
 
 
+# The demo weights shipped with the package (``make train-demo`` reproduces them): what
+# ``ettrack-export OUT_DIR`` exports when no checkpoint is given.
+DEMO_WEIGHTS = Path(__file__).resolve().parent / "weights" / "ettrack_demo.pth"
+# A checkpoint may carry a sentence about what it is; the export copies it into the manifest and the
+# runtime prints it, so demo weights never pass for the authors'.
+NOTE_KEY = "ettrack_note"
+DEMO_NOTE = ("these are ettrack's demo weights, trained on synthetic data only (make train-demo): "
+             "they show the tools working; for real tracking export the official E.T.Track checkpoint")
+
+
 def sha256_of(path: str | Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
@@ -89,7 +99,33 @@ def load_model(path: str | Path) -> ETTrack:
     return model.eval()
 
 
-def save_checkpoint(model: torch.nn.Module, path: str | Path, epoch: int = 0, **extra) -> None:
-    """Write ``model`` in the official file format: ``state_dict`` with ``module.`` prefixes."""
-    state = {f"module.{k}": v for k, v in model.state_dict().items()}
+def _half(name: str, t: torch.Tensor) -> torch.Tensor:
+    if not t.is_floating_point():
+        return t
+    h = t.detach().to(torch.float16)
+    if not torch.isfinite(h).all():
+        raise ValueError(f"{name}: values beyond float16's range, cannot store it as float16")
+    return h
+
+
+def save_checkpoint(model: torch.nn.Module, path: str | Path, epoch: int = 0, half: bool = False,
+                    note: str | None = None, **extra) -> None:
+    """Write ``model`` in the official file format: ``state_dict`` with ``module.`` prefixes.
+
+    ``half`` stores the floating tensors as float16 (half the size; :func:`load_model`
+    loads them into the float32 model); ``note`` is stored under ``NOTE_KEY``.
+    """
+    state = {f"module.{k}": (_half(k, v) if half else v) for k, v in model.state_dict().items()}
+    if note is not None:
+        extra[NOTE_KEY] = str(note)
     torch.save({"epoch": epoch, "state_dict": state, **extra}, path)
+
+
+def checkpoint_note(path: str | Path) -> str | None:
+    """The checkpoint's ``NOTE_KEY`` sentence (demo weights say what they are), else None."""
+    try:
+        obj = torch.load(Path(path), map_location="cpu", weights_only=True)
+    except Exception:  # read_state_dict reports unreadable files with the reason
+        return None
+    note = obj.get(NOTE_KEY) if isinstance(obj, Mapping) else None
+    return str(note) if isinstance(note, str) else None

@@ -20,6 +20,7 @@ from tqdm import tqdm
 from .boxes import parse_box, read_init_file, validate_box
 from .errors import EttrackError, InputError
 from .results import BoxWriter, JsonlWriter, VideoWriter, draw_boxes
+from .session import GraphPair
 from .sources import FrameSource, open_source
 from .tracker import MultiTracker
 
@@ -156,6 +157,8 @@ def main(onnx_dir: Path, input_spec: str, bboxes: tuple[str, ...], init_file: Pa
         boxes = initial_boxes(input_spec, bboxes, init_file)
         boxes = [validate_box(b, *source.frame_size) for b in boxes]
         tracker = MultiTracker(onnx_dir, threads=threads, precision=precision)
+        if isinstance(tracker.graphs, GraphPair) and tracker.graphs.manifest.weights_note:
+            click.echo(f"ettrack-track: note: {tracker.graphs.manifest.weights_note}", err=True)
         run_tracking(tracker, source, boxes, output, json_path, output_video, max_frames, not no_progress, summary)
     except EttrackError as e:
         click.echo(f"ettrack-track: error: {e}", err=True)

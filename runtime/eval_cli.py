@@ -2,6 +2,10 @@
 
     ettrack-eval --onnx OUT --dataset DIR --format otb --results RESULTS
     ettrack-eval --results-only --dataset DIR --format otb --results RESULTS --compare SiamFC=/path/SiamFC
+    ettrack-eval --onnx OUT ... --peer nanotrack=PEERS_DIR --peer vittrack=PEERS_DIR
+
+``--peer`` also tracks the dataset with OpenCV's NanoTrack / VitTrack
+(:mod:`.peers`) into ``RESULTS/<kind>/`` and reports them beside ours.
 
 Results go to ``RESULTS/<--name>/`` in the toolkit's layout; the report
 (summary.md/json, per_sequence.md/json, success/precision plots) to ``RESULTS/``.
@@ -22,8 +26,9 @@ from tqdm import tqdm
 
 from .datasets import FORMATS, load_dataset
 from .errors import EttrackError, InputError
-from .evaluate import ResultLayout, run_sequences
+from .evaluate import EttrackFactory, PeerFactory, ResultLayout, run_sequences
 from .metrics import default_mode, evaluate_sequence
+from .peers import parse_peer
 from .report import TrackerScores, write_report
 
 EXIT_PARTIAL = 3
@@ -46,7 +51,7 @@ def score_tracker(name: str, layout: ResultLayout, sequences, mode: str,
         try:
             pred, times = layout.read(seq.name)
         except EttrackError:
-            if seq.name not in failed:  # already reported with its reason
+            if f"{name}/{seq.name}" not in failed:  # already reported with its reason
                 missing.append(seq.name)
             continue
         if len(pred) != len(seq.frames):
@@ -86,16 +91,23 @@ def _parse_compare(values: tuple[str, ...], style: str) -> dict[str, ResultLayou
 @click.option("--force", is_flag=True, help="Re-track sequences that already have results.")
 @click.option("--results-only", is_flag=True, help="Only evaluate existing results.")
 @click.option("--compare", multiple=True, metavar="NAME=DIR", help="Another tracker's result folder to evaluate beside ours.")
+@click.option("--peer", "peers", multiple=True, metavar="KIND=PATH",
+              help="Also track with OpenCV's nanotrack=DIR or vittrack=PATH (../shared/peers) and report it beside ours.")
 @click.option("--no-progress", is_flag=True)
 def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, threads, force, results_only, compare,
-         no_progress) -> None:
+         peers, no_progress) -> None:
     """Run ettrack over a benchmark dataset and report success/precision (or AO/SR) with plots."""
     fmt = fmt.lower()
     try:
         style = "got10k" if fmt == "got10k" else "pysot"
         others = _parse_compare(compare, style)
-        if not results_only and onnx_dir is None:
-            raise InputError("give --onnx OUTDIR (or --results-only to evaluate existing results)")
+        peer_specs = [parse_peer(v) for v in peers]
+        if len({p.kind for p in peer_specs}) != len(peer_specs):
+            raise InputError("each --peer kind may be given once")
+        if any(p.kind == name for p in peer_specs):
+            raise InputError(f"--name {name!r} is also a peer's name; choose another")
+        if not results_only and onnx_dir is None and not peer_specs:
+            raise InputError("give --onnx OUTDIR (or --peer, or --results-only to evaluate existing results)")
         names = [s.strip() for s in sequences.split(",") if s.strip()] if sequences else None
         load = load_dataset(dataset_dir, fmt, names)
         mode = default_mode(fmt)
@@ -103,14 +115,26 @@ def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, thre
         for f in load.failures:
             click.echo(f"ettrack-eval: warning: sequence {f.name}: {f.reason}", err=True)
         ours = ResultLayout(results_dir, name, style)
-        layouts = {} if results_only else {name: ours}
-        if results_only and (results_dir / name).is_dir():
-            layouts[name] = ours
+        peer_layouts = {p.kind: ResultLayout(results_dir, p.kind, style) for p in peer_specs}
+        layouts = {name: ours} if onnx_dir is not None and not results_only else {}
+        for tname, layout in [(name, ours), *peer_layouts.items()]:
+            if results_only and (results_dir / tname).is_dir():
+                layouts[tname] = layout
+        if not results_only:
+            layouts.update(peer_layouts)
         layouts.update(others)
         if not layouts:
             raise InputError(f"nothing to evaluate: no results in {results_dir / name} and no --compare")
         if not results_only:
-            failures += track_all(onnx_dir, load.sequences, ours, workers, threads, force, mode, not no_progress)
+            if onnx_dir is not None:
+                from .manifest import load_manifest
+
+                load_manifest(onnx_dir)  # fail fast, before any worker starts
+                failures += track_all(EttrackFactory(str(onnx_dir), threads), name, load.sequences, ours, workers,
+                                      force, mode, not no_progress)
+            for spec in peer_specs:
+                failures += track_all(PeerFactory(spec), spec.kind, load.sequences, peer_layouts[spec.kind], workers,
+                                      force, mode, not no_progress)
         scored = []
         for tname, layout in layouts.items():
             ts, fails = score_tracker(tname, layout, load.sequences, mode, frozenset(n for n, _ in failures))
@@ -128,21 +152,19 @@ def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, thre
         sys.exit(EXIT_PARTIAL)
 
 
-def track_all(onnx_dir, sequences, layout: ResultLayout, workers: int, threads: int, force: bool, mode: str,
+def track_all(factory, tracker_name: str, sequences, layout: ResultLayout, workers: int, force: bool, mode: str,
               progress: bool) -> list[tuple[str, str]]:
-    """Track every sequence (resuming), with one bar over sequences showing the running AUC."""
-    from .manifest import load_manifest
-
-    load_manifest(onnx_dir)  # fail fast, before any worker starts
+    """Track every sequence with ``factory()``'s tracker (resuming), one bar over sequences with the running AUC."""
     by_name = {s.name: s for s in sequences}
     failures, aucs = [], []
     skipped = 0
     t0 = time.perf_counter()
-    with tqdm(total=len(sequences), unit="seq", disable=not progress, file=sys.stderr, dynamic_ncols=True) as bar:
-        for run in run_sequences(onnx_dir, sequences, layout, workers=workers, threads=threads, force=force):
+    with tqdm(total=len(sequences), unit="seq", disable=not progress, file=sys.stderr, dynamic_ncols=True,
+              desc=tracker_name) as bar:
+        for run in run_sequences(factory, sequences, layout, workers=workers, force=force):
             skipped += run.skipped
             if run.error:
-                failures.append((run.name, run.error))
+                failures.append((f"{tracker_name}/{run.name}", run.error))
                 click.echo(f"ettrack-eval: warning: sequence {run.name}: {run.error}", err=True)
             else:
                 seq = by_name[run.name]
@@ -152,7 +174,7 @@ def track_all(onnx_dir, sequences, layout: ResultLayout, workers: int, threads: 
                     bar.set_postfix(auc=f"{100 * np.mean(finite):.1f}", refresh=False)
             bar.update(1)
     note = f" ({skipped} already done, skipped; --force re-tracks them)" if skipped else ""
-    click.echo(f"tracked {len(sequences) - skipped} sequence(s) in {time.perf_counter() - t0:.1f} s{note}", err=True)
+    click.echo(f"{tracker_name}: tracked {len(sequences) - skipped} sequence(s) in {time.perf_counter() - t0:.1f} s{note}", err=True)
     return failures
 
 

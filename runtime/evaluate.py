@@ -1,4 +1,4 @@
-"""Run the ONNX tracker over a dataset and store results in the toolkits' own layouts.
+"""Run the ONNX tracker (or an OpenCV peer) over a dataset and store results in the toolkits' own layouts.
 
 Layouts (``ResultLayout``):
 
@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 
 from .errors import EttrackError, InputError
+from .peers import PeerSpec, PeerTracker
 
 
 @dataclass(frozen=True)
@@ -115,14 +116,35 @@ def track_frames(tracker, frames: Iterable[Path], init_box) -> tuple[np.ndarray,
     return np.array(boxes, dtype=np.float64).reshape(-1, 4), np.array(times)
 
 
+@dataclass(frozen=True)
+class EttrackFactory:
+    """Makes our ONNX tracker from an ``ettrack-export`` folder (picklable, for the worker processes)."""
+
+    onnx_dir: str
+    threads: int | None = 1
+
+    def __call__(self):
+        from .tracker import Tracker
+
+        return Tracker(self.onnx_dir, threads=self.threads)
+
+
+@dataclass(frozen=True)
+class PeerFactory:
+    """Makes one of OpenCV's trackers (:mod:`.peers`): the same frames, the same result layout."""
+
+    spec: PeerSpec
+
+    def __call__(self):
+        return PeerTracker(self.spec)
+
+
 # One tracker per worker process, created once by the pool initializer.
 _WORKER: dict[str, object] = {}
 
 
-def _init_worker(onnx_dir: str, threads: int | None) -> None:
-    from .tracker import Tracker
-
-    _WORKER["tracker"] = Tracker(onnx_dir, threads=threads)
+def _init_worker(factory) -> None:
+    _WORKER["tracker"] = factory()
 
 
 def _run_one(job: tuple[str, list[str], tuple[float, ...], ResultLayout]) -> SequenceRun:
@@ -138,17 +160,18 @@ def _run_one(job: tuple[str, list[str], tuple[float, ...], ResultLayout]) -> Seq
 
 
 def run_sequences(
-    onnx_dir: Path,
+    factory,
     sequences: list,
     layout: ResultLayout,
     workers: int = 1,
-    threads: int | None = 1,
     force: bool = False,
 ) -> Iterator[SequenceRun]:
     """Track every sequence not already done (unless ``force``); yields runs as they finish.
 
-    ``workers`` processes each hold one tracker with ``threads`` onnxruntime
-    threads (1 by default: processes, not threads, use the cores best here).
+    ``factory()`` makes a tracker (:class:`EttrackFactory`, :class:`PeerFactory`);
+    each of the ``workers`` processes makes one and tracks its share of the
+    sequences (for ours, 1 onnxruntime thread a process by default:
+    processes, not threads, use the cores best here).
     """
     todo = []
     for seq in sequences:
@@ -159,10 +182,10 @@ def run_sequences(
     if not todo:
         return
     if workers <= 1:
-        _init_worker(str(onnx_dir), threads)
+        _init_worker(factory)
         for job in todo:
             yield _run_one(job)
         return
-    with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(str(onnx_dir), threads)) as pool:
+    with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(factory,)) as pool:
         for future in as_completed([pool.submit(_run_one, job) for job in todo]):
             yield future.result()

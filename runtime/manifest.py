@@ -88,6 +88,12 @@ class Manifest:
     # precision -> (template, search); "fp32" is always there (the top-level "graphs")
     variants: dict[str, tuple[GraphSpec, GraphSpec]] = field(default_factory=dict)
 
+    @property
+    def weights_note(self) -> str | None:
+        """What the exported checkpoint says of itself (ettrack's demo weights do), else None."""
+        note = (self.raw.get("checkpoint") or {}).get("note")
+        return note if isinstance(note, str) and note else None
+
     def score_size(self, search_size: int) -> int:
         return self.params.score_size(search_size)
 

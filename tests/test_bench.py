@@ -46,7 +46,7 @@ def test_bench_bad_input_is_a_clean_error(tmp_path):
     result = CliRunner().invoke(bench_main, ["--onnx", str(tmp_path / "none"), "--clip", str(REPO / "demo" / "orbit")])
     assert result.exit_code == 2 and "ettrack-bench: error:" in result.output
     result = CliRunner().invoke(bench_main, ["--onnx", str(tmp_path), "--peer", "foo=bar"])
-    assert result.exit_code == 2 and "--peer takes" in result.output
+    assert result.exit_code == 2 and "unknown peer 'foo'" in result.output
     result = CliRunner().invoke(bench_main, ["--onnx", str(tmp_path), "--threads", "0"])
     assert result.exit_code == 2 and "--threads takes positive" in result.output
 

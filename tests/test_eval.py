@@ -457,9 +457,9 @@ def test_bad_sequences_fail_alone(ref_export: Path, tmp_path: Path) -> None:
     md = (results / "summary.md").read_text()
     failed = md.split("## Failed sequences", 1)[1]
     assert "* badcount: 10 frames but 9 ground-truth boxes" in failed
-    assert "* garbage: cannot read image" in failed
+    assert "* ettrack/garbage: cannot read image" in failed  # a tracking failure names the tracker
     summary = json.loads((results / "summary.json").read_text())
-    assert sorted(f[0] for f in summary["failed"]) == ["badcount", "garbage"]
+    assert sorted(f[0] for f in summary["failed"]) == ["badcount", "ettrack/garbage"]
 
     # the good sequence is tracked, written and scored; the broken ones leave nothing behind
     assert sorted(p.name for p in (results / "ettrack").iterdir()) == ["good.txt", "good_time.txt"]
@@ -513,3 +513,63 @@ def test_damaged_result_is_retracked_not_fatal(tmp_path):
     assert not layout.is_done("s", 2)
     (tmp_path / "t" / "s.txt").write_text("1,2,3,4\n5,6,7,8\n")
     assert layout.is_done("s", 2) and not layout.is_done("s", 3)
+
+
+# -- OpenCV peers (--peer) ------------------------------------------------------------------------
+
+PEERS = REPO.parent / "shared" / "peers"
+
+
+def test_peers_tracked_and_reported_beside_ours(ref_export: Path, tmp_path: Path) -> None:
+    """--peer tracks with OpenCV's trackers into RESULTS/<kind>/, scores them, and their boxes are OpenCV's own."""
+    need(PEERS / "nanotrack_backbone_sim.onnx")
+    from ettrack.runtime.peers import PeerSpec, PeerTracker
+
+    root = tmp_path / "ds"
+    make_otb_seq(root, "orbitA", 0, 12)
+    make_otb_seq(root, "orbitB", 30, 42)
+    results = tmp_path / "RESULTS"
+    r = run_eval("--onnx", ref_export, "--dataset", root, "--format", "otb", "--results", results,
+                 "--peer", f"nanotrack={PEERS}", "--peer", f"vittrack={PEERS / 'object_tracking_vittrack_2023sep.onnx'}")
+    assert r.exit_code == 0, r.output
+    summary = json.loads((results / "summary.json").read_text())
+    assert sorted(summary["trackers"]) == ["ettrack", "nanotrack", "vittrack"]
+    for kind in ("nanotrack", "vittrack"):
+        assert summary["trackers"][kind]["auc"] == pytest.approx(
+            expected_summary(root, "otb", results, kind)["auc"], abs=1e-12)
+        assert f"| {kind} |" in (results / "summary.md").read_text()
+    # the stored boxes are what OpenCV's tracker gives on these frames, run here directly
+    seq = load_dataset(root, "otb").sequences[0]
+    peer = PeerTracker(PeerSpec("nanotrack", PEERS))
+    frames = [cv2.imread(str(f)) for f in seq.frames]
+    peer.init(frames[0], seq.init_box)
+    direct = [tuple(seq.init_box)] + [peer.update(f).box for f in frames[1:]]
+    stored = np.loadtxt(results / "nanotrack" / "orbitA.txt", delimiter=",")
+    np.testing.assert_allclose(stored, np.array(direct), atol=1e-3)
+    # NanoTrack is a trained tracker: on the bundled orbit clip it follows the object
+    assert summary["trackers"]["nanotrack"]["auc"] > 0.5
+
+
+def test_peer_only_run_and_resume(tmp_path: Path) -> None:
+    need(PEERS / "nanotrack_backbone_sim.onnx")
+    root = tmp_path / "ds"
+    make_otb_seq(root, "orbitA", 0, 8)
+    results = tmp_path / "RESULTS"
+    r = run_eval("--dataset", root, "--format", "otb", "--results", results, "--peer", f"nanotrack={PEERS}")
+    assert r.exit_code == 0, r.output
+    assert sorted(json.loads((results / "summary.json").read_text())["trackers"]) == ["nanotrack"]
+    os.utime(results / "nanotrack" / "orbitA.txt", (OLD_MTIME, OLD_MTIME))
+    r = run_eval("--dataset", root, "--format", "otb", "--results", results, "--peer", f"nanotrack={PEERS}")
+    assert r.exit_code == 0 and "already done" in r.stderr
+    assert (results / "nanotrack" / "orbitA.txt").stat().st_mtime == OLD_MTIME
+
+
+@pytest.mark.parametrize("value, needle", [
+    ("siamfc=/tmp", "unknown peer 'siamfc'"),
+    ("nanotrack", "KIND=PATH"),
+    ("nanotrack=/no/such/folder", "model file not found"),
+    ("vittrack=/no/such.onnx", "model file not found"),
+])
+def test_bad_peer_is_a_clean_error(small_otb: Path, tmp_path: Path, value: str, needle: str) -> None:
+    r = run_eval("--dataset", small_otb, "--format", "otb", "--results", tmp_path / "R", "--peer", value)
+    assert_error(r, 2, "ettrack-eval: error: ", needle)

@@ -24,6 +24,8 @@ from ettrack.export.rewrite import (  # noqa: E402
 from ettrack.model import load_model  # noqa: E402
 from ettrack.model.exemplar_transformer import ExemplarTransformer  # noqa: E402
 
+from .conftest import REPO  # noqa: E402
+
 ONNX_TOL = 1e-4  # the export's own verification bound
 REWRITE_TOL = 1e-5
 
@@ -223,3 +225,39 @@ def test_cli_export_no_verify(ref_ckpt, tmp_path, reuse_graphs):
     raw = json.loads((tmp_path / "out" / "manifest.json").read_text())
     assert raw["parity"] == {"skipped": True}
     assert (tmp_path / "out" / "template.onnx").is_file() and (tmp_path / "out" / "search.onnx").is_file()
+
+
+def test_cli_too_many_paths(tmp_path):
+    r = _run_cli([tmp_path / "a.pth", tmp_path / "b", tmp_path / "c"])
+    assert r.exit_code == 2 and "expected [CHECKPOINT] OUT_DIR, got 3 paths" in r.output
+
+
+def test_cli_default_needs_the_demo_weights(tmp_path, monkeypatch):
+    import ettrack.model
+
+    monkeypatch.setattr(ettrack.model, "DEMO_WEIGHTS", tmp_path / "not_installed.pth")
+    r = _run_cli([tmp_path / "out"])
+    assert r.exit_code == 2
+    assert "no checkpoint given and the demo weights are not installed" in r.output and "Traceback" not in r.output
+
+
+def test_checkpoint_note_reaches_the_manifest_and_the_tracker(ref_ckpt, tmp_path, reuse_graphs):
+    """A checkpoint that says what it is (the demo weights do) says it in the manifest and in ettrack-track."""
+    from ettrack.model import checkpoint_note, load_model, save_checkpoint
+    from ettrack.runtime.cli import main as track_main
+
+    noted = tmp_path / "noted.pth"
+    save_checkpoint(load_model(ref_ckpt), noted, note="trained on synthetic data only")
+    assert checkpoint_note(noted) == "trained on synthetic data only" and checkpoint_note(ref_ckpt) is None
+    r = _run_cli([noted, tmp_path / "out", "--no-verify"])
+    assert r.exit_code == 0, r.output
+    assert "note: trained on synthetic data only" in r.output
+    assert json.loads((tmp_path / "out" / "manifest.json").read_text())["checkpoint"]["note"] == (
+        "trained on synthetic data only")
+    t = CliRunner().invoke(track_main, ["--onnx", str(tmp_path / "out"), str(REPO / "demo" / "orbit"),
+                                        "--max-frames", "3", "--no-progress"])
+    assert t.exit_code == 0, t.output
+    assert "ettrack-track: note: trained on synthetic data only" in t.stderr
+    # an export without a note says nothing of the kind
+    r = _run_cli([ref_ckpt, tmp_path / "plain", "--no-verify"])
+    assert "note:" not in r.output and "note" not in json.loads((tmp_path / "plain" / "manifest.json").read_text())["checkpoint"]

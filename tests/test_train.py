@@ -9,6 +9,7 @@ from __future__ import annotations
 import ast
 import json
 import math
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -306,3 +307,47 @@ def test_training_steps_checkpoint_and_resume(tmp_path):
     # a finished run does nothing more
     again = train(_cfg(tmp_path / "split"))
     assert again["steps"] == 3
+
+
+def test_scale_jitter_and_shift_reach_the_pairs():
+    cfg = TrainConfig(scale_jitter=0.35, shift=20.0).pair_config()
+    assert cfg.scale_jitter == 0.35 and cfg.shift == 20.0
+    assert TrainConfig().pair_config().scale_jitter == synthetic.PairConfig().scale_jitter
+
+
+def test_recipe_stages_chain():
+    from ettrack.model.train.recipe import demo_stages
+
+    s1, s2 = demo_stages("OUT", threads=2)
+    assert s1.init_checkpoint is None and s2.init_checkpoint == str(Path("OUT") / "stage1" / "weights.pth")
+    assert s1.seed != s2.seed  # stage 2 sees new pairs, not stage 1's again
+    assert s2.scale_jitter > s1.scale_jitter and s1.batch_size == s2.batch_size == 16
+
+
+def test_ship_writes_float16_with_the_demo_note(tmp_path):
+    from ettrack.model import DEMO_NOTE, ETTrack, checkpoint_note, save_checkpoint
+    from ettrack.model.train.recipe import ship
+
+    torch.manual_seed(0)
+    model = ETTrack().eval()
+    save_checkpoint(model, tmp_path / "fp32.pth")
+    figures = ship(tmp_path / "fp32.pth", tmp_path / "demo.pth", check_pairs=2)
+    state = torch.load(tmp_path / "demo.pth", weights_only=True)["state_dict"]
+    assert all(v.dtype == torch.float16 for v in state.values() if v.is_floating_point())
+    assert (tmp_path / "demo.pth").stat().st_size < 0.55 * (tmp_path / "fp32.pth").stat().st_size
+    assert checkpoint_note(tmp_path / "demo.pth") == DEMO_NOTE and checkpoint_note(tmp_path / "fp32.pth") is None
+    shipped = load_model(tmp_path / "demo.pth")  # strict; float16 values in the float32 model
+    assert all(p.dtype == torch.float32 for p in shipped.parameters())
+    # float16 keeps ~3 decimal digits: the outputs move by about that much, and the figures say so
+    assert 0 < figures["reg_max_rel"] < 2e-2 and figures["cls_max_abs"] < 2e-2
+    assert json.loads((tmp_path / "demo.json").read_text()) == figures
+
+
+def test_half_refuses_values_beyond_float16(tmp_path):
+    from ettrack.model import ETTrack, save_checkpoint
+
+    model = ETTrack()
+    with torch.no_grad():
+        model.reg_pred_head.bbox_pred.bias[0] = 1e6
+    with pytest.raises(ValueError, match="float16"):
+        save_checkpoint(model, tmp_path / "x.pth", half=True)

@@ -94,6 +94,8 @@ class TrainConfig:
     reg_weight: float = 1.0
     grad_clip: float = 10.0  # max gradient norm; 0 = off
     cls_radius: float = 16.0  # positives: block distance to the target centre, search px
+    scale_jitter: float = 0.18  # search side times U(1 - s, 1 + s) (Ocean / LightTrack: 0.18)
+    shift: float = 64.0  # max shift of the target from the search-crop centre, search px (Ocean: 64)
     seed: int = 0
     checkpoint_every: int = 100
     keep_checkpoints: int = 2
@@ -109,7 +111,7 @@ class TrainConfig:
     progress: bool = True
 
     def pair_config(self) -> PairConfig:
-        return PairConfig(photo_prob=0.6 if self.photos else 0.0)
+        return PairConfig(photo_prob=0.6 if self.photos else 0.0, scale_jitter=self.scale_jitter, shift=self.shift)
 
 
 def lr_at(step: int, cfg: TrainConfig) -> float:
@@ -429,6 +431,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--cls-weight", type=float, default=d.cls_weight)
     ap.add_argument("--reg-weight", type=float, default=d.reg_weight)
     ap.add_argument("--seed", type=int, default=d.seed)
+    ap.add_argument("--scale-jitter", type=float, default=d.scale_jitter,
+                    help="search-crop side times U(1 - s, 1 + s)")
+    ap.add_argument("--shift", type=float, default=d.shift, help="max target shift in the search crop, px")
     ap.add_argument("--checkpoint-every", type=int, default=d.checkpoint_every)
     ap.add_argument("--log-every", type=int, default=d.log_every)
     ap.add_argument("--val-pairs", type=int, default=d.val_pairs)

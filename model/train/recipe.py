@@ -1,0 +1,140 @@
+"""The demo-weights recipe: the training stages ``make train-demo`` runs and the checkpoint they ship.
+
+    python -m ettrack.model.train.recipe --out demo_weights [--threads 2] [--device auto]
+
+Two stages of :func:`ettrack.model.train.train.train`, the second starting
+from the first's weights:
+
+1. ``stage1``: 450 steps x 16 pairs from random initialisation, the
+   LightTrack / Ocean augmentation (search scale jitter 0.18, shift 64).
+2. ``stage2``: 2000 steps x 16 pairs, search scale jitter 0.35. Why: after
+   stage 1 the box head did not measure size at all (the slope of log
+   predicted size on log true size over jittered crops was -0.01): it
+   predicted the size the target usually has in the crop, ~9% too large,
+   and a tracker that feeds its own boxes back grew the box every frame
+   (8 held-out clips: AUC 13.5%). A wider jitter makes the size visible in
+   the loss; stage 2 restarts the learning rate (0.002 -> 0.01 in 20 steps,
+   log decay to 0.0005).
+
+Then the final weights are written as float16 in the official format
+(``ship``), with :data:`ettrack.model.DEMO_NOTE` inside, so that every tool
+(export, manifest, ``ettrack-track``) says they are demo weights; the
+float16 rounding is measured on held-out pairs and recorded beside them.
+
+Time on the 2-vCPU development machine, 2 threads: stage 1 ~20 min, stage 2
+~85 min (2.4-2.9 s a step), ~1 h 45 min in all. Each stage resumes from its
+last checkpoint when rerun; a finished stage is skipped.
+
+The shipped weights came from this recipe with two differences of record:
+stage 1 ran on 1 thread (float sums in another order), and stage 2 was first
+started for 1200 steps and extended to 2000 at step 400 (resumed from that
+checkpoint), so its learning rate went from 0.0037 (the 1200-step schedule)
+to 0.0055 (the 2000-step one) there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from ettrack.model import DEMO_NOTE, ETTrack, load_model, save_checkpoint
+
+from .synthetic import PairConfig, pair_rng, sample_pair
+from .train import TrainConfig, normalise, train
+
+__all__ = ["demo_stages", "ship", "run_recipe", "main"]
+
+SHIP_CHECK_SEED = 424242  # held-out pairs for the float16 check (not a training or validation seed)
+
+
+def demo_stages(out_dir: str | Path, threads: int = 2, device: str = "auto", progress: bool = True) -> list[TrainConfig]:
+    """The two :class:`TrainConfig` of the recipe, in ``out_dir/stage1`` and ``out_dir/stage2``."""
+    out = Path(out_dir)
+    common = dict(batch_size=16, threads=threads, device=device, progress=progress)
+    stage1 = TrainConfig(out_dir=str(out / "stage1"), steps=450, seed=0, lr=0.01, warmup_lr=0.001, warmup_steps=50,
+                         final_lr=0.0002, checkpoint_every=50, **common)
+    stage2 = TrainConfig(out_dir=str(out / "stage2"), steps=2000, seed=1, lr=0.01, warmup_lr=0.002, warmup_steps=20,
+                         final_lr=0.0005, scale_jitter=0.35, checkpoint_every=100,
+                         init_checkpoint=str(out / "stage1" / "weights.pth"), **common)
+    return [stage1, stage2]
+
+
+@torch.no_grad()
+def _outputs(model: ETTrack, pairs) -> tuple[torch.Tensor, torch.Tensor]:
+    z = normalise(torch.from_numpy(np.stack([p.template for p in pairs])))
+    x = normalise(torch.from_numpy(np.stack([p.search for p in pairs])))
+    return model(z, x)
+
+
+def ship(trained: str | Path, out_path: str | Path, check_pairs: int = 8) -> dict:
+    """Write ``trained`` as the float16 demo checkpoint ``out_path``; return (and store beside it) the rounding cost.
+
+    The cost is measured where it matters, on the model's outputs: cls logits
+    and reg distances (search px) of the float32 weights vs the float16-stored
+    ones loaded back into the float32 model, on held-out synthetic pairs.
+    """
+    trained, out_path = Path(trained), Path(out_path)
+    model = load_model(trained)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out_path.with_name(out_path.name + ".tmp")
+    save_checkpoint(model, tmp, half=True, note=DEMO_NOTE,
+                    recipe="ettrack.model.train.recipe (make train-demo)", source=trained.name)
+    shipped = load_model(tmp)
+    pairs = [sample_pair(pair_rng(SHIP_CHECK_SEED, (k,)), PairConfig()) for k in range(check_pairs)]
+    (c32, r32), (c16, r16) = _outputs(model, pairs), _outputs(shipped, pairs)
+    os.replace(tmp, out_path)
+    figures = {
+        "file": out_path.name,
+        "bytes": out_path.stat().st_size,
+        "storage": "float16 (floating tensors), loaded into the float32 model",
+        "check_pairs": check_pairs,
+        "cls_max_abs": float((c32 - c16).abs().max()),
+        "reg_max_abs_px": float((r32 - r16).abs().max()),
+        "reg_max_rel": float(((r32 - r16).abs() / r32.abs().clamp_min(1.0)).max()),
+    }
+    out_path.with_suffix(".json").write_text(json.dumps(figures, indent=1) + "\n")
+    return figures
+
+
+def run_recipe(out_dir: str | Path, threads: int = 2, device: str = "auto", progress: bool = True,
+               ship_to: str | Path | None = None) -> dict:
+    """Train both stages (resuming) and ship the result; returns the summary of each stage and the ship figures."""
+    out = Path(out_dir)
+    summaries = {}
+    for cfg in demo_stages(out, threads, device, progress):
+        summaries[Path(cfg.out_dir).name] = train(cfg)
+    target = Path(ship_to) if ship_to else out / "ettrack_demo.pth"
+    summaries["shipped"] = ship(out / "stage2" / "weights.pth", target)
+    summaries["stages"] = [dataclasses.asdict(c) for c in demo_stages(out, threads, device, progress)]
+    (out / "recipe_summary.json").write_text(json.dumps(summaries, indent=1) + "\n")
+    return summaries
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m ettrack.model.train.recipe", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", required=True, help="output folder (stage1/, stage2/, ettrack_demo.pth)")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--device", default="auto")
+    ap.add_argument("--ship-to", default=None, help="where to write the float16 checkpoint (default OUT/ettrack_demo.pth)")
+    ap.add_argument("--ship-only", metavar="WEIGHTS", default=None,
+                    help="only convert these trained weights to the shipped float16 checkpoint")
+    ap.add_argument("--no-progress", dest="progress", action="store_false")
+    args = ap.parse_args(argv)
+    if args.ship_only:
+        figures = ship(args.ship_only, args.ship_to or Path(args.out) / "ettrack_demo.pth")
+        print(json.dumps(figures, indent=1))
+        return 0
+    summary = run_recipe(args.out, args.threads, args.device, args.progress, args.ship_to)
+    print(json.dumps(summary["shipped"], indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
