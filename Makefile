@@ -4,8 +4,9 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 DEMO := demo_out
+SHARED ?= ../shared
 
-.PHONY: setup demo test test-fast clean train-demo bench
+.PHONY: setup demo test test-fast clean train-demo eval-demo bench
 
 setup: $(STAMP)
 
@@ -15,13 +16,16 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m pip install --quiet -c constraints.txt -e '.[export,dev,plot,vot]'
 	touch $(STAMP)
 
+# The demo: export the demo weights shipped with ettrack (model/weights/ettrack_demo.pth, trained on
+# synthetic data by `make train-demo`; ettrack-export's default when no checkpoint is given) and track
+# the bundled clip demo/orbit, which the training never saw.
 demo: setup
-	$(PY) scripts/make_random_checkpoint.py $(DEMO)/untrained_random.pth
-	$(VENV)/bin/ettrack-export $(DEMO)/untrained_random.pth $(DEMO)/onnx
+	$(VENV)/bin/ettrack-export $(DEMO)/onnx
 	$(VENV)/bin/ettrack-track --onnx $(DEMO)/onnx demo/orbit \
 		--output $(DEMO)/boxes.txt --json $(DEMO)/track.jsonl --output-video $(DEMO)/annotated.mp4
 	@echo
-	@echo "Demo done (UNTRAINED random weights: the boxes show the pipeline working, not real tracking)."
+	@echo "Demo done with ettrack's DEMO weights (trained on synthetic data only, not the authors' weights:"
+	@echo "export the official E.T.Track checkpoint for real use: ettrack-export ckpt.pth out/)."
 	@echo "  graphs + manifest: $(DEMO)/onnx/"
 	@echo "  boxes:             $(DEMO)/boxes.txt"
 	@echo "  per-frame JSON:    $(DEMO)/track.jsonl"
@@ -30,41 +34,59 @@ demo: setup
 test: setup
 	$(PY) -m pytest -q
 
-# Demo weights that track: the synthetic-data recipe of ettrack.model.train (batch 16 x 1000 steps, about
-# 1.5-2 h on 2 CPU cores, see model/train/train.py; a GPU is used when present). Resumable: rerunning
-# goes on from the last checkpoint in $(TRAIN_OUT).
-# Then: evaluation clips from a disjoint seed, export, and the tracker scored on them.
+# Demo weights that track: the two-stage synthetic-data recipe of ettrack.model.train.recipe (about
+# 1 h 45 min on 2 CPU cores; a GPU is used when present), then held-out evaluation clips (a disjoint seed
+# stream), the export and the tracker scored on them beside OpenCV's NanoTrack and VitTrack when
+# ../shared/peers is there. Resumable: rerunning goes on from each stage's last checkpoint.
+# The result is $(TRAIN_OUT)/ettrack_demo.pth; copy it to model/weights/ to make it the default.
 TRAIN_OUT ?= demo_weights
-TRAIN_STEPS ?= 1000
-TRAIN_BATCH ?= 16
 TRAIN_THREADS ?= 2
 TRAIN_STAMP := $(VENV)/.train-installed
+PEERS := $(wildcard $(SHARED)/peers/nanotrack_backbone_sim.onnx)
+PEER_ARGS := $(if $(PEERS),--peer nanotrack=$(SHARED)/peers --peer vittrack=$(SHARED)/peers,)
 
 $(TRAIN_STAMP): $(STAMP)
 	$(PY) -m pip install --quiet -c constraints.txt -e '.[train]'
 	touch $(TRAIN_STAMP)
 
 train-demo: $(TRAIN_STAMP)
-	$(PY) -m ettrack.model.train.train --out $(TRAIN_OUT) --steps $(TRAIN_STEPS) --batch-size $(TRAIN_BATCH) \
-		--threads $(TRAIN_THREADS) --seed 0
+	$(PY) -m ettrack.model.train.recipe --out $(TRAIN_OUT) --threads $(TRAIN_THREADS)
 	$(PY) -m ettrack.model.train.synthetic $(TRAIN_OUT)/eval_clips --count 8 --first-seed 1000 --frames 100
-	$(VENV)/bin/ettrack-export $(TRAIN_OUT)/weights.pth $(TRAIN_OUT)/onnx
+	$(VENV)/bin/ettrack-export $(TRAIN_OUT)/ettrack_demo.pth $(TRAIN_OUT)/onnx
 	$(VENV)/bin/ettrack-eval --onnx $(TRAIN_OUT)/onnx --dataset $(TRAIN_OUT)/eval_clips --format otb \
-		--results $(TRAIN_OUT)/eval --threads $(TRAIN_THREADS)
+		--results $(TRAIN_OUT)/eval --threads $(TRAIN_THREADS) $(PEER_ARGS)
 	@echo
-	@echo "Trained weights: $(TRAIN_OUT)/weights.pth (log: train_log.json, figures: summary.json, eval/summary.md)"
+	@echo "Trained weights: $(TRAIN_OUT)/ettrack_demo.pth (float16; stage logs in $(TRAIN_OUT)/stage*/, figures: $(TRAIN_OUT)/eval/summary.md)"
 
-# The full benchmark: export the fixture checkpoint (random weights, the official architecture) with the
+# The README's accuracy figures for the demo weights: fp32 and int8 on the 8 held-out synthetic clips
+# (seeds 1000-1007, a stream training never draws from), ../shared's otb_crossing and vot_bag, beside
+# OpenCV's NanoTrack and VitTrack on the same frames. int8 is calibrated on demo/orbit and a synthetic
+# clip of another seed (2000), none of the evaluated clips. Reports: $(EVAL_OUT)/<set>/summary.md.
+EVAL_OUT ?= eval_out
+
+eval-demo: $(TRAIN_STAMP)
+	$(PY) -m ettrack.model.train.synthetic $(EVAL_OUT)/data/synthetic --count 8 --first-seed 1000 --frames 100
+	$(PY) -m ettrack.model.train.synthetic $(EVAL_OUT)/calibration --count 1 --first-seed 2000 --frames 100
+	$(VENV)/bin/ettrack-export $(EVAL_OUT)/onnx --int8 --calibration demo/orbit --calibration $(EVAL_OUT)/calibration/synth_02000
+	$(PY) scripts/prepare_shared_eval.py $(EVAL_OUT)/data --shared $(SHARED) || true
+	for set in synthetic:otb otb:otb vot:vot; do \
+		d=$${set%%:*}; f=$${set##*:}; test -d $(EVAL_OUT)/data/$$d || continue; \
+		$(VENV)/bin/ettrack-eval --onnx $(EVAL_OUT)/onnx --dataset $(EVAL_OUT)/data/$$d --format $$f \
+			--results $(EVAL_OUT)/$$d --threads $(TRAIN_THREADS) $(PEER_ARGS) --no-progress || exit 1; \
+		$(VENV)/bin/ettrack-eval --onnx $(EVAL_OUT)/onnx --dataset $(EVAL_OUT)/data/$$d --format $$f \
+			--results $(EVAL_OUT)/$$d --threads $(TRAIN_THREADS) --precision int8 --name ettrack-int8 \
+			--compare ettrack=$(EVAL_OUT)/$$d/ettrack $(PEER_ARGS) --no-progress || exit 1; \
+	done
+
+# The full benchmark: export the demo weights (trained, so the int8-vs-fp32 tracking figures mean something) with the
 # int8 variant calibrated on demo/orbit and, when present, otb_crossing; then every row on the shared bag
 # clip (held out from calibration), a 10,000-frame soak and the peers.
-SHARED ?= ../shared
 BENCH := bench_out
-BENCH_CKPT := $(if $(wildcard $(SHARED)/fixtures/ref_ckpt.pth),$(SHARED)/fixtures/ref_ckpt.pth,$(BENCH)/untrained_random.pth)
+BENCH_CKPT := model/weights/ettrack_demo.pth
 BENCH_CALIB := --calibration demo/orbit $(if $(wildcard $(SHARED)/data/otb_crossing),--calibration $(SHARED)/data/otb_crossing)
 BENCH_PEERS := $(if $(wildcard $(SHARED)/peers/nanotrack_backbone_sim.onnx),--peer nanotrack=$(SHARED)/peers --peer vittrack=$(SHARED)/peers/object_tracking_vittrack_2023sep.onnx)
 
 bench: setup
-	test -f $(BENCH_CKPT) || $(PY) scripts/make_random_checkpoint.py $(BENCH_CKPT)
 	$(VENV)/bin/ettrack-export $(BENCH_CKPT) $(BENCH)/onnx --int8 $(BENCH_CALIB)
 	$(VENV)/bin/ettrack-bench --onnx $(BENCH)/onnx --checkpoint $(BENCH_CKPT) --soak 10000 $(BENCH_PEERS) \
 		--json bench/results/latest.json --markdown bench/results/latest.md
@@ -73,4 +95,4 @@ test-fast: setup
 	$(PY) -m pytest -q -m "not slow"
 
 clean:
-	rm -rf $(DEMO) build *.egg-info .pytest_cache
+	rm -rf $(DEMO) $(EVAL_OUT) build *.egg-info .pytest_cache

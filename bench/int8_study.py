@@ -171,16 +171,15 @@ def lockstep_tracking(backends: dict[str, Any], frames: list[np.ndarray], box: S
     names = list(free)
     for t in (*free.values(), *forced.values()):
         t.init(frames[0], box)
-    ref_multi = free["fp32"]._multi  # the fp32 tracker's state, copied into the teacher-forced ones
     for i, frame in enumerate(frames[1:]):
-        center, size = ref_multi._center.copy(), ref_multi._size.copy()
+        state = free["fp32"].state()  # the fp32 tracker's boxes, copied into the teacher-forced ones
         for k in names[i % len(names):] + names[:i % len(names)]:
             t0 = time.perf_counter()
             r = free[k].update(frame)
             times[k].append(time.perf_counter() - t0)
             boxes[k].append(r.box)
         for k, t in forced.items():
-            t._multi._center, t._multi._size = center.copy(), size.copy()
+            t.set_state(state)
             forced_boxes[k].append(t.update(frame).box)
     ref = np.array(boxes["fp32"][1:])
     out: dict[str, Any] = {}

@@ -797,8 +797,7 @@ def compare_trackers(
             for t in (ref, free, step):
                 t.init(frame, box)
             continue
-        # Teacher forcing: the tracker state is its targets' centres and sizes (MultiTracker internals).
-        step._multi._center, step._multi._size = ref._multi._center.copy(), ref._multi._size.copy()
+        step.set_state(ref.state())  # teacher forcing: one update from the fp32 tracker's boxes
         want = np.array([ref.update(frame).box])
         free_iou.append(float(iou_per_frame(np.array([free.update(frame).box]), want)[0]))
         step_iou.append(float(iou_per_frame(np.array([step.update(frame).box]), want)[0]))

@@ -88,14 +88,16 @@ def _parse_compare(values: tuple[str, ...], style: str) -> dict[str, ResultLayou
 @click.option("--sequences", help="Comma-separated sequence names (default: all).")
 @click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True, help="Tracking processes.")
 @click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True, help="onnxruntime threads per process.")
+@click.option("--precision", type=click.Choice(["fp32", "int8"]), default="fp32", show_default=True,
+              help="Graph variant of ours to run (int8 needs an export made with ettrack-export --int8).")
 @click.option("--force", is_flag=True, help="Re-track sequences that already have results.")
 @click.option("--results-only", is_flag=True, help="Only evaluate existing results.")
 @click.option("--compare", multiple=True, metavar="NAME=DIR", help="Another tracker's result folder to evaluate beside ours.")
 @click.option("--peer", "peers", multiple=True, metavar="KIND=PATH",
               help="Also track with OpenCV's nanotrack=DIR or vittrack=PATH (../shared/peers) and report it beside ours.")
 @click.option("--no-progress", is_flag=True)
-def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, threads, force, results_only, compare,
-         peers, no_progress) -> None:
+def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, threads, precision, force, results_only,
+         compare, peers, no_progress) -> None:
     """Run ettrack over a benchmark dataset and report success/precision (or AO/SR) with plots."""
     fmt = fmt.lower()
     try:
@@ -129,8 +131,8 @@ def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, thre
             if onnx_dir is not None:
                 from .manifest import load_manifest
 
-                load_manifest(onnx_dir)  # fail fast, before any worker starts
-                failures += track_all(EttrackFactory(str(onnx_dir), threads), name, load.sequences, ours, workers,
+                load_manifest(onnx_dir, precision=precision)  # fail fast (and on a missing variant), before any worker
+                failures += track_all(EttrackFactory(str(onnx_dir), threads, precision), name, load.sequences, ours, workers,
                                       force, mode, not no_progress)
             for spec in peer_specs:
                 failures += track_all(PeerFactory(spec), spec.kind, load.sequences, peer_layouts[spec.kind], workers,

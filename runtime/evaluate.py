@@ -122,11 +122,12 @@ class EttrackFactory:
 
     onnx_dir: str
     threads: int | None = 1
+    precision: str = "fp32"
 
     def __call__(self):
         from .tracker import Tracker
 
-        return Tracker(self.onnx_dir, threads=self.threads)
+        return Tracker(self.onnx_dir, threads=self.threads, precision=self.precision)
 
 
 @dataclass(frozen=True)

@@ -40,6 +40,19 @@ class TrackResult:
     score: float
 
 
+@dataclass(frozen=True)
+class TargetState:
+    """What the tracker carries from frame to frame for each target: centres (K, 2) and sizes (K, 2), frame px.
+
+    The template features and search size stay as ``init`` set them; copying the
+    state of one tracker into another (``set_state``) makes the next ``update``
+    of both start from the same boxes, as teacher-forced comparisons need.
+    """
+
+    centers: np.ndarray
+    sizes: np.ndarray
+
+
 def prepare_frame(frame: np.ndarray) -> np.ndarray:
     """Validate a frame and bring it to HxWx3 uint8 (grayscale and 4-channel frames are converted)."""
     if not isinstance(frame, np.ndarray):
@@ -155,6 +168,20 @@ class MultiTracker:
         self.last_timing = StepTiming(pre_s=crop_s, network_s=net_s, post_s=post_s + time.perf_counter() - t0)
         return results
 
+    def state(self) -> TargetState:
+        """A copy of the targets' centres and sizes (after the last ``init``/``update``)."""
+        return TargetState(self._center.copy(), self._size.copy())
+
+    def set_state(self, state: TargetState) -> None:
+        """Continue from ``state`` (another tracker's, or an earlier one) for the targets given at ``init``."""
+        if self._pad is None:
+            raise RuntimeError("call init() before set_state()")
+        centers = np.asarray(state.centers, dtype=np.float64).reshape(-1, 2)
+        sizes = np.asarray(state.sizes, dtype=np.float64).reshape(-1, 2)
+        if len(centers) != self.num_targets or len(sizes) != self.num_targets:
+            raise ValueError(f"state has {len(centers)} targets, this tracker {self.num_targets}")
+        self._center, self._size = centers.copy(), sizes.copy()
+
     @property
     def instance_sizes(self) -> list[int]:
         """Search crop side chosen at init for each target (256, or 288 for small targets)."""
@@ -189,6 +216,12 @@ class Tracker:
 
     def update(self, frame: np.ndarray) -> TrackResult:
         return self._multi.update(frame)[0]
+
+    def state(self) -> TargetState:
+        return self._multi.state()
+
+    def set_state(self, state: TargetState) -> None:
+        self._multi.set_state(state)
 
     @property
     def last_timing(self) -> StepTiming | None:

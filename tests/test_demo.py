@@ -1,4 +1,9 @@
-"""The demo path: untrained checkpoint -> export -> track the bundled clip, every box finite."""
+"""The demo path of `make demo`: the shipped demo weights -> export (the default) -> track the bundled clip.
+
+The weights are trained (``make train-demo``), so this test asserts tracking,
+not only a working pipeline: the boxes follow the object of demo/orbit, a clip
+the training never saw, against its ground truth.
+"""
 
 from __future__ import annotations
 
@@ -7,30 +12,57 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from .conftest import REPO
 
 pytest.importorskip("torch")
 
+from ettrack.model import DEMO_NOTE, DEMO_WEIGHTS  # noqa: E402
+from ettrack.runtime.metrics import iou  # noqa: E402
+
+ORBIT = REPO / "demo" / "orbit"
+# Measured with the shipped weights (2-vCPU AMD EPYC, onnxruntime 1.32): mean IoU 0.79, least 0.61,
+# last frame 0.94 over the 60 frames. The bounds leave room for other CPUs' float differences only.
+MIN_MEAN_IOU = 0.7
+MIN_IOU = 0.5
+MIN_LAST_IOU = 0.8
+
+
+def test_demo_weights_are_shipped_compactly():
+    assert DEMO_WEIGHTS.is_file(), f"{DEMO_WEIGHTS} is missing: the demo has no weights"
+    assert DEMO_WEIGHTS.stat().st_size <= 20 * 2**20
+    figures = json.loads(DEMO_WEIGHTS.with_suffix(".json").read_text())
+    assert figures["bytes"] == DEMO_WEIGHTS.stat().st_size  # the record is of this file
+
 
 @pytest.mark.slow
-def test_demo_pipeline_on_bundled_clip(tmp_path: Path):
-    ckpt = tmp_path / "untrained.pth"
-    subprocess.run([sys.executable, str(REPO / "scripts" / "make_random_checkpoint.py"), str(ckpt)], check=True)
+def test_demo_exports_the_demo_weights_and_tracks_the_bundled_clip(tmp_path: Path):
     bindir = Path(sys.executable).parent
-    subprocess.run([str(bindir / "ettrack-export"), str(ckpt), str(tmp_path / "onnx")], check=True,
-                   capture_output=True)
+    exp = subprocess.run([str(bindir / "ettrack-export"), str(tmp_path / "onnx")], capture_output=True, text=True)
+    assert exp.returncode == 0, exp.stderr
+    assert "no checkpoint given: exporting the demo weights" in exp.stderr
+    assert f"note: {DEMO_NOTE}" in exp.stdout
+    manifest = json.loads((tmp_path / "onnx" / "manifest.json").read_text())
+    assert manifest["checkpoint"]["note"] == DEMO_NOTE and manifest["checkpoint"]["file"] == DEMO_WEIGHTS.name
+    assert manifest["parity"]["max_abs"] <= 1e-4
+
     out = subprocess.run(
-        [str(bindir / "ettrack-track"), "--onnx", str(tmp_path / "onnx"), str(REPO / "demo" / "orbit"),
+        [str(bindir / "ettrack-track"), "--onnx", str(tmp_path / "onnx"), str(ORBIT),
          "--output", str(tmp_path / "boxes.txt"), "--json", str(tmp_path / "t.jsonl"),
          "--output-video", str(tmp_path / "a.mp4"), "--no-progress"],
         capture_output=True, text=True,
     )
     assert out.returncode == 0, out.stderr
-    lines = (tmp_path / "boxes.txt").read_text().splitlines()
-    assert len(lines) == 60
-    assert all("nan" not in line.lower() for line in lines)
+    assert "demo weights, trained on synthetic data" in out.stderr  # never passes for the authors' weights
+    boxes = np.loadtxt(tmp_path / "boxes.txt", delimiter=",")
+    gt = np.loadtxt(ORBIT / "groundtruth_rect.txt", delimiter=",")
+    assert boxes.shape == gt.shape == (60, 4)
+    overlap = iou(boxes, gt)
+    assert overlap.mean() >= MIN_MEAN_IOU, overlap.round(2)
+    assert overlap.min() >= MIN_IOU, overlap.round(2)  # on the object in every frame
+    assert overlap[-1] >= MIN_LAST_IOU, overlap.round(2)  # still on the object at the end of the orbit
     records = [json.loads(r) for r in (tmp_path / "t.jsonl").read_text().splitlines()]
-    assert all(all(v is not None for v in r["boxes"][0]) for r in records)
+    assert len(records) == 60
     assert (tmp_path / "a.mp4").stat().st_size > 0

@@ -22,6 +22,8 @@ from ettrack.runtime.errors import ModelFileError
 from ettrack.runtime.manifest import EXPORT_ID_KEY, GRAPH_ROLE_KEY
 from ettrack.runtime.tracker import Tracker
 
+from .conftest import REPO
+
 pytest.importorskip("onnxruntime.quantization")
 
 from ettrack.export.quantize import (  # noqa: E402
@@ -155,6 +157,36 @@ def test_track_cli_int8_without_variant(ref_export, dev_orbit):
     assert r.exit_code == 2
     assert "no 'int8' graphs" in r.output and "ettrack-export --int8" in r.output
     assert "Traceback" not in r.output
+
+
+def test_eval_cli_int8(int8_export, dev_orbit, tmp_path):
+    """ettrack-eval --precision int8 runs the int8 graphs: its stored boxes are the int8 tracker's."""
+    from ettrack.runtime.eval_cli import main as eval_main
+
+    out, _, _ = int8_export
+    root = tmp_path / "ds"
+    seq = root / "orbit" / "img"
+    seq.mkdir(parents=True)
+    images = sorted((dev_orbit / "img").glob("*.jpg"))[:8]
+    for p in images:
+        shutil.copy(p, seq / p.name)
+    gt = (dev_orbit / "groundtruth_rect.txt").read_text().splitlines()[:8]
+    (root / "orbit" / "groundtruth_rect.txt").write_text("\n".join(gt) + "\n")
+    r = _cli(eval_main, ["--onnx", out, "--dataset", root, "--format", "otb", "--results", tmp_path / "R",
+                         "--precision", "int8", "--no-progress"])
+    assert r.exit_code == 0, r.output
+    stored = np.loadtxt(tmp_path / "R" / "ettrack" / "orbit.txt", delimiter=",")
+    frames = [cv2.imread(str(p)) for p in images]
+    box = [float(v) for v in gt[0].split(",")]
+    np.testing.assert_allclose(stored, track(Tracker(out, precision="int8"), frames, box), atol=1e-3)
+
+
+def test_eval_cli_int8_without_variant(ref_export, tmp_path):
+    from ettrack.runtime.eval_cli import main as eval_main
+
+    r = _cli(eval_main, ["--onnx", ref_export, "--dataset", REPO / "demo", "--format", "otb", "--results",
+                         tmp_path / "R", "--precision", "int8", "--no-progress"])
+    assert r.exit_code == 2 and "no 'int8' graphs" in r.output and "Traceback" not in r.output
 
 
 @pytest.fixture

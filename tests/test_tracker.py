@@ -145,3 +145,25 @@ def test_bad_boxes_and_frames(ref_export):
         tracker.init(frame.astype(np.float32), (10, 10, 20, 20))
     with pytest.raises(InputError, match="shape"):
         tracker.init(np.zeros((10, 10, 2), np.uint8), (1, 1, 5, 5))
+
+
+def test_state_and_set_state(ref_export, dev_orbit):
+    """set_state continues from another tracker's boxes: both then make the same update; state() is a copy."""
+    frames = dev_frames(dev_orbit)[:8]
+    box = first_box(dev_orbit)
+    a, b = Tracker(ref_export), Tracker(ref_export)
+    with pytest.raises(RuntimeError, match="init"):
+        b.set_state(a.state())
+    a.init(frames[0], box)
+    b.init(frames[0], box)
+    for f in frames[1:4]:
+        a.update(f)
+    b.update(frames[5])  # b elsewhere
+    saved = a.state()
+    kept = saved.centers.copy()
+    b.set_state(saved)
+    ra, rb = a.update(frames[4]), b.update(frames[4])
+    assert ra.box == rb.box and ra.score == rb.score
+    np.testing.assert_array_equal(saved.centers, kept)  # the updates did not write into the copy
+    with pytest.raises(ValueError, match="targets"):
+        b.set_state(type(saved)(np.zeros((2, 2)), np.ones((2, 2))))
