@@ -35,7 +35,7 @@ test: setup
 	$(PY) -m pytest -q
 
 # Demo weights that track: the two-stage synthetic-data recipe of ettrack.model.train.recipe (about
-# 1 h 45 min on 2 CPU cores; a GPU is used when present), then held-out evaluation clips (a disjoint seed
+# 2 h on 2 CPU cores; a GPU is used when present), then held-out evaluation clips (a disjoint seed
 # stream), the export and the tracker scored on them beside OpenCV's NanoTrack and VitTrack when
 # ../shared/peers is there. Resumable: rerunning goes on from each stage's last checkpoint.
 # The result is $(TRAIN_OUT)/ettrack_demo.pth; copy it to model/weights/ to make it the default.

@@ -351,3 +351,16 @@ def test_half_refuses_values_beyond_float16(tmp_path):
         model.reg_pred_head.bbox_pred.bias[0] = 1e6
     with pytest.raises(ValueError, match="float16"):
         save_checkpoint(model, tmp_path / "x.pth", half=True)
+
+
+def test_shipped_demo_weights_measure_size():
+    """The fix of the recipe's stage 2, checked on the shipped weights: the box head measures size.
+
+    Measured: slope 0.584, bias +0.068 (log), peak IoU 0.722, success@0.5 0.917 (stage 1 alone: slope -0.012).
+    """
+    from ettrack.model import DEMO_WEIGHTS
+    from ettrack.model.train.diagnose import size_response
+
+    r = size_response(load_model(DEMO_WEIGHTS), pairs=48)
+    assert r["size_slope"] > 0.4 and abs(r["size_bias_log"]) < 0.15, r
+    assert r["peak_iou"] > 0.6 and r["success50"] > 0.8, r

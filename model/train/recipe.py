@@ -14,7 +14,8 @@ from the first's weights:
    and a tracker that feeds its own boxes back grew the box every frame
    (8 held-out clips: AUC 13.5%). A wider jitter makes the size visible in
    the loss; stage 2 restarts the learning rate (0.002 -> 0.01 in 20 steps,
-   log decay to 0.0005).
+   log decay to 0.0005). After it: slope 0.58, bias +7%
+   (:mod:`.diagnose`), held-out AUC 33.9%.
 
 Then the final weights are written as float16 in the official format
 (``ship``), with :data:`ettrack.model.DEMO_NOTE` inside, so that every tool
@@ -22,7 +23,7 @@ Then the final weights are written as float16 in the official format
 float16 rounding is measured on held-out pairs and recorded beside them.
 
 Time on the 2-vCPU development machine, 2 threads: stage 1 ~20 min, stage 2
-~85 min (2.4-2.9 s a step), ~1 h 45 min in all. Each stage resumes from its
+85-100 min (2.6-2.9 s a step), 1 h 45 min to 2 h in all. Each stage resumes from its
 last checkpoint when rerun; a finished stage is skipped.
 
 The shipped weights came from this recipe with two differences of record:
