@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,7 +23,7 @@ import numpy as np
 from ettrack.runtime.errors import EttrackError, InputError
 from ettrack.runtime.manifest import load_manifest
 from ettrack.runtime.metrics import iou
-from ettrack.runtime.peers import parse_peer
+from ettrack.runtime.peers import PeerSpec, parse_peer
 from ettrack.runtime.session import GraphPair, SessionConfig
 from ettrack.runtime.tracker import MultiTracker, Tracker
 
@@ -132,7 +133,7 @@ def markdown(result: dict) -> str:
 
 
 def run_bench(onnx_dir: Path, checkpoint: Path | None, clip_path: Path, plan: Plan, mode: str,
-              peers: dict[str, Path], soak_frames: int | None, log) -> dict:
+              peers: Sequence[PeerSpec], soak_frames: int | None, log) -> dict:
     manifest = load_manifest(onnx_dir)
     clip = M.load_clip(clip_path, max_frames=plan.clip_frames)
     result: dict = {"mode": mode, "machine": M.machine(), "onnx_dir": str(onnx_dir),
@@ -184,20 +185,12 @@ def run_bench(onnx_dir: Path, checkpoint: Path | None, clip_path: Path, plan: Pl
     if soak_frames:
         log(f"soak: {soak_frames} frames ...")
         result["soak"] = M.soak(Tracker(onnx_dir), clip, soak_frames)
-    for name, path in peers.items():
-        log(f"peer {name} ...")
-        result.setdefault("peers", {})[name] = M.peer_fps(name, path, clip, plan.clip_frames)
+    for spec in peers:
+        log(f"peer {spec.kind} ...")
+        result.setdefault("peers", {})[spec.kind] = M.peer_fps(spec, clip, plan.clip_frames)
     for r in result["rows"]:
         r.pop("_boxes"), r.pop("_recorder")
     return result
-
-
-def _parse_peers(values: tuple[str, ...]) -> dict[str, Path]:
-    peers = {}
-    for v in values:
-        spec = parse_peer(v)
-        peers[spec.kind] = spec.path
-    return peers
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
@@ -215,7 +208,7 @@ def main(onnx_dir: Path, checkpoint: Path | None, clip: Path | None, quick: bool
          md_path: Path | None, soak_frames: int | None, threads_csv: str, peer_specs: tuple[str, ...]) -> None:
     """Benchmark PyTorch vs the ONNX variants: parity and speed, side by side."""
     try:
-        peers = _parse_peers(peer_specs)
+        peers = list({spec.kind: spec for spec in map(parse_peer, peer_specs)}.values())  # one per kind, the last
         if checkpoint is not None and not checkpoint.is_file():
             raise InputError(f"checkpoint not found: {checkpoint}")
         clip_path = clip or default_clip()

@@ -162,9 +162,9 @@ def soak(tracker: Tracker, clip: Clip, frames: int, warmup: int = 50) -> dict[st
             "fps": frames / seconds}
 
 
-def peer_fps(kind: str, path: Path, clip: Clip, frames: int | None = None) -> dict[str, float]:
+def peer_fps(spec: PeerSpec, clip: Clip, frames: int | None = None) -> dict[str, float]:
     """OpenCV's own trackers (:mod:`ettrack.runtime.peers`) on the same in-memory clip: update() time only."""
-    tracker = PeerTracker(PeerSpec(kind, Path(path)))
+    tracker = PeerTracker(spec)
     fr = clip.frames[: frames or len(clip.frames)]
     tracker.init(fr[0], clip.init_box)
     times = []

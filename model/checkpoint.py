@@ -44,18 +44,23 @@ def _strip_prefix(state: Mapping[str, torch.Tensor], prefix: str = "module.") ->
     return dict(state)
 
 
-def read_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
-    """Read either official format (dict with ``state_dict`` or a bare state dict) with weights_only=True."""
+def _load(path: str | Path) -> object:
+    """``torch.load(path, weights_only=True)``, with a CheckpointError naming what is wrong with the file."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint not found: {path}")
     if path.stat().st_size == 0:
         raise CheckpointError(f"checkpoint is empty: {path}")
     try:
-        obj = torch.load(path, map_location="cpu", weights_only=True)
+        return torch.load(path, map_location="cpu", weights_only=True)
     except (pickle.UnpicklingError, zipfile.BadZipFile, RuntimeError, EOFError, ValueError, OSError) as e:
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise CheckpointError(f"cannot read checkpoint {path}: {first}") from None
+
+
+def read_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
+    """Read either official format (dict with ``state_dict`` or a bare state dict) with weights_only=True."""
+    obj = _load(path)
     if isinstance(obj, Mapping) and "state_dict" in obj and isinstance(obj["state_dict"], Mapping):
         obj = obj["state_dict"]
     if not isinstance(obj, Mapping) or not all(isinstance(v, torch.Tensor) for v in obj.values()):
@@ -123,9 +128,6 @@ def save_checkpoint(model: torch.nn.Module, path: str | Path, epoch: int = 0, ha
 
 def checkpoint_note(path: str | Path) -> str | None:
     """The checkpoint's ``NOTE_KEY`` sentence (demo weights say what they are), else None."""
-    try:
-        obj = torch.load(Path(path), map_location="cpu", weights_only=True)
-    except Exception:  # read_state_dict reports unreadable files with the reason
-        return None
+    obj = _load(path)
     note = obj.get(NOTE_KEY) if isinstance(obj, Mapping) else None
     return str(note) if isinstance(note, str) else None

@@ -118,12 +118,10 @@ def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, thre
             click.echo(f"ettrack-eval: warning: sequence {f.name}: {f.reason}", err=True)
         ours = ResultLayout(results_dir, name, style)
         peer_layouts = {p.kind: ResultLayout(results_dir, p.kind, style) for p in peer_specs}
-        layouts = {name: ours} if onnx_dir is not None and not results_only else {}
-        for tname, layout in [(name, ours), *peer_layouts.items()]:
-            if results_only and (results_dir / tname).is_dir():
-                layouts[tname] = layout
-        if not results_only:
-            layouts.update(peer_layouts)
+        if results_only:  # whatever results of ours and of the peers are there
+            layouts = {t: lay for t, lay in {name: ours, **peer_layouts}.items() if (results_dir / t).is_dir()}
+        else:
+            layouts = {**({name: ours} if onnx_dir is not None else {}), **peer_layouts}
         layouts.update(others)
         if not layouts:
             raise InputError(f"nothing to evaluate: no results in {results_dir / name} and no --compare")

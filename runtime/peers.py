@@ -69,7 +69,6 @@ class PeerTracker:
         if hasattr(cv2, "utils") and hasattr(cv2.utils, "logging"):
             cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
         files = peer_model_files(spec)
-        self.kind = spec.kind
         if spec.kind == "nanotrack":
             p = cv2.TrackerNano_Params()
             p.backbone, p.neckhead = str(files[0]), str(files[1])

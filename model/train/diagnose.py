@@ -22,8 +22,7 @@ import torch
 from ettrack.model import load_model
 
 from .synthetic import PairConfig, pair_rng, sample_pair
-from .targets import grid_points
-from .train import STRIDE, normalise
+from .train import box_iou, pair_outputs, peak_boxes
 
 __all__ = ["size_response", "main"]
 
@@ -35,28 +34,16 @@ def size_response(model: torch.nn.Module, pairs: int = 48, scale_jitter: float =
     """Size slope, size bias, peak IoU, median centre error (search px) and success@0.5 over ``pairs`` pairs."""
     model.eval()
     cfg = PairConfig(scale_jitter=scale_jitter, shift=32.0)
-    gx, gy = (g.reshape(-1) for g in grid_points(cfg.search_size // STRIDE, cfg.search_size, STRIDE))
-    true_log, pred_log, ious, centre = [], [], [], []
     samples = [sample_pair(pair_rng(DIAGNOSE_SEED, (k,)), cfg) for k in range(pairs)]
-    for i in range(0, pairs, batch):
-        chunk = samples[i:i + batch]
-        z = normalise(torch.from_numpy(np.stack([p.template for p in chunk])))
-        x = normalise(torch.from_numpy(np.stack([p.search for p in chunk])))
-        cls, reg = model(z, x)
-        c = cls.reshape(len(chunk), -1).numpy()
-        r = reg.reshape(len(chunk), 4, -1).numpy()
-        for j, p in enumerate(chunk):
-            k = int(c[j].argmax())
-            pb = np.array([gx[k] - r[j, 0, k], gy[k] - r[j, 1, k], gx[k] + r[j, 2, k], gy[k] + r[j, 3, k]])
-            b = np.asarray(p.search_box, dtype=np.float64)
-            pw, ph, bw, bh = pb[2] - pb[0], pb[3] - pb[1], b[2] - b[0], b[3] - b[1]
-            true_log.append(0.5 * np.log(bw * bh))
-            pred_log.append(0.5 * np.log(max(pw * ph, 1e-6)))
-            iw = max(0.0, min(pb[2], b[2]) - max(pb[0], b[0]))
-            ih = max(0.0, min(pb[3], b[3]) - max(pb[1], b[1]))
-            ious.append(iw * ih / max(pw * ph + bw * bh - iw * ih, 1e-9))
-            centre.append(float(np.hypot((pb[0] + pb[2] - b[0] - b[2]) / 2, (pb[1] + pb[3] - b[1] - b[3]) / 2)))
-    t, p_ = np.array(true_log), np.array(pred_log)
+    pred = np.concatenate([peak_boxes(*pair_outputs(model, samples[i:i + batch]), cfg.search_size)
+                           for i in range(0, pairs, batch)])
+    true = np.stack([p.search_box for p in samples]).astype(np.float64)
+    area = lambda r: (r[:, 2] - r[:, 0]) * (r[:, 3] - r[:, 1])  # noqa: E731
+    t = 0.5 * np.log(area(true))
+    p_ = 0.5 * np.log(np.maximum(area(pred), 1e-6))
+    ious = box_iou(pred, true)
+    centre = np.hypot((pred[:, 0] + pred[:, 2] - true[:, 0] - true[:, 2]) / 2,
+                      (pred[:, 1] + pred[:, 3] - true[:, 1] - true[:, 3]) / 2)
     return {
         "pairs": pairs,
         "scale_jitter": scale_jitter,
@@ -64,7 +51,7 @@ def size_response(model: torch.nn.Module, pairs: int = 48, scale_jitter: float =
         "size_bias_log": round(float(np.mean(p_ - t)), 3),
         "peak_iou": round(float(np.mean(ious)), 3),
         "centre_error_median_px": round(float(np.median(centre)), 1),
-        "success50": round(float(np.mean(np.array(ious) > 0.5)), 3),
+        "success50": round(float(np.mean(ious > 0.5)), 3),
     }
 
 

@@ -42,13 +42,10 @@ import os
 from pathlib import Path
 from typing import Sequence
 
-import numpy as np
-import torch
-
-from ettrack.model import DEMO_NOTE, ETTrack, load_model, save_checkpoint
+from ettrack.model import DEMO_NOTE, load_model, save_checkpoint
 
 from .synthetic import PairConfig, pair_rng, sample_pair
-from .train import TrainConfig, normalise, train
+from .train import TrainConfig, pair_outputs, train
 
 __all__ = ["demo_stages", "ship", "run_recipe", "main"]
 
@@ -67,13 +64,6 @@ def demo_stages(out_dir: str | Path, threads: int = 2, device: str = "auto", pro
     return [stage1, stage2]
 
 
-@torch.no_grad()
-def _outputs(model: ETTrack, pairs) -> tuple[torch.Tensor, torch.Tensor]:
-    z = normalise(torch.from_numpy(np.stack([p.template for p in pairs])))
-    x = normalise(torch.from_numpy(np.stack([p.search for p in pairs])))
-    return model(z, x)
-
-
 def ship(trained: str | Path, out_path: str | Path, check_pairs: int = 8) -> dict:
     """Write ``trained`` as the float16 demo checkpoint ``out_path``; return (and store beside it) the rounding cost.
 
@@ -89,7 +79,7 @@ def ship(trained: str | Path, out_path: str | Path, check_pairs: int = 8) -> dic
                     recipe="ettrack.model.train.recipe (make train-demo)", source=trained.name)
     shipped = load_model(tmp)
     pairs = [sample_pair(pair_rng(SHIP_CHECK_SEED, (k,)), PairConfig()) for k in range(check_pairs)]
-    (c32, r32), (c16, r16) = _outputs(model, pairs), _outputs(shipped, pairs)
+    (c32, r32), (c16, r16) = pair_outputs(model, pairs), pair_outputs(shipped, pairs)
     os.replace(tmp, out_path)
     figures = {
         "file": out_path.name,
@@ -109,11 +99,12 @@ def run_recipe(out_dir: str | Path, threads: int = 2, device: str = "auto", prog
     """Train both stages (resuming) and ship the result; returns the summary of each stage and the ship figures."""
     out = Path(out_dir)
     summaries = {}
-    for cfg in demo_stages(out, threads, device, progress):
+    stages = demo_stages(out, threads, device, progress)
+    for cfg in stages:
         summaries[Path(cfg.out_dir).name] = train(cfg)
     target = Path(ship_to) if ship_to else out / "ettrack_demo.pth"
     summaries["shipped"] = ship(out / "stage2" / "weights.pth", target)
-    summaries["stages"] = [dataclasses.asdict(c) for c in demo_stages(out, threads, device, progress)]
+    summaries["stages"] = [dataclasses.asdict(c) for c in stages]
     (out / "recipe_summary.json").write_text(json.dumps(summaries, indent=1) + "\n")
     return summaries
 

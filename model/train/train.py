@@ -69,7 +69,8 @@ from ettrack.model import ETTrack, read_state_dict, save_checkpoint
 from .synthetic import PairConfig, pair_rng, photos_available, sample_pair
 from .targets import grid_points, make_targets, reg_iou_loss, weighted_bce
 
-__all__ = ["TrainConfig", "PairBatches", "train", "lr_at", "latest_checkpoint", "main"]
+__all__ = ["TrainConfig", "PairBatches", "train", "lr_at", "latest_checkpoint", "box_iou", "peak_boxes", "pair_outputs",
+           "main"]
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -180,7 +181,8 @@ def losses(model: ETTrack, batch: dict[str, torch.Tensor], cfg: TrainConfig, dev
     return cfg.cls_weight * l_cls + cfg.reg_weight * l_reg, l_cls, l_reg, cls, reg
 
 
-def _box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise IoU of two (N, 4) x1, y1, x2, y2 arrays."""
     iw = np.clip(np.minimum(a[:, 2], b[:, 2]) - np.maximum(a[:, 0], b[:, 0]), 0, None)
     ih = np.clip(np.minimum(a[:, 3], b[:, 3]) - np.maximum(a[:, 1], b[:, 1]), 0, None)
     inter = iw * ih
@@ -188,12 +190,31 @@ def _box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return inter / np.maximum(area(a) + area(b) - inter, 1e-9)
 
 
+def peak_boxes(cls: torch.Tensor, reg: torch.Tensor, search_size: int) -> np.ndarray:
+    """(B, 4) x1, y1, x2, y2 search-crop boxes at each score map's peak: the tracker's choice without
+    its window and penalties."""
+    b, _, s, _ = cls.shape
+    gx, gy = (g.reshape(-1) for g in grid_points(s, search_size, STRIDE))
+    c = cls.reshape(b, -1).detach().cpu().numpy()
+    r = reg.reshape(b, 4, -1).detach().cpu().numpy()
+    idx, n = c.argmax(1), np.arange(b)
+    px, py = gx[idx], gy[idx]
+    return np.stack([px - r[n, 0, idx], py - r[n, 1, idx], px + r[n, 2, idx], py + r[n, 3, idx]], 1)
+
+
+@torch.no_grad()
+def pair_outputs(model: ETTrack, pairs, device: torch.device | str = "cpu") -> tuple[torch.Tensor, torch.Tensor]:
+    """(cls, reg) of ``model`` on a list of :class:`.synthetic.Pair`, batched as one call."""
+    z = normalise(torch.from_numpy(np.stack([p.template for p in pairs])).to(device))
+    x = normalise(torch.from_numpy(np.stack([p.search for p in pairs])).to(device))
+    return model(z, x)
+
+
 @torch.no_grad()
 def validate(model: ETTrack, val: PairBatches, cfg: TrainConfig, device: torch.device) -> dict[str, float]:
     """Mean losses and peak-box IoU on the fixed validation pairs (model in eval mode, restored after)."""
     was_training = model.training
     model.eval()
-    gx, gy = grid_points(val.score_size, val.pair_cfg.search_size, STRIDE)
     tot = {"loss": 0.0, "cls": 0.0, "reg": 0.0}
     ious = []
     for k in range(len(val)):
@@ -201,13 +222,7 @@ def validate(model: ETTrack, val: PairBatches, cfg: TrainConfig, device: torch.d
         loss, l_cls, l_reg, cls, reg = losses(model, b, cfg, device)
         for key, v in zip(tot, (loss, l_cls, l_reg)):
             tot[key] += float(v) / len(val)
-        c = cls.reshape(cls.shape[0], -1).cpu().numpy()
-        r = reg.cpu().numpy().reshape(reg.shape[0], 4, -1)
-        idx = c.argmax(1)
-        n = np.arange(len(idx))
-        px, py = gx.reshape(-1)[idx], gy.reshape(-1)[idx]
-        pred = np.stack([px - r[n, 0, idx], py - r[n, 1, idx], px + r[n, 2, idx], py + r[n, 3, idx]], 1)
-        ious.append(_box_iou(pred, b["box"].numpy().astype(np.float64)))
+        ious.append(box_iou(peak_boxes(cls, reg, val.pair_cfg.search_size), b["box"].numpy().astype(np.float64)))
     model.train(was_training)
     iou = np.concatenate(ious)
     return {**{f"val_{k}": round(v, 5) for k, v in tot.items()},
