@@ -159,8 +159,13 @@ def verify_parity(
                 "cls_max_abs": float(np.abs(cls - cls_ref.numpy()).max()),
                 "reg_max_abs": float(np.abs(reg - reg_ref.numpy()).max()),
             })
-    worst = max(max(f["template_features_max_abs"], f["cls_max_abs"], f["reg_max_abs"]) for f in figures)
-    return {"tolerance": config.tolerance, "max_abs": worst, "passed": worst <= config.tolerance, "cases": figures}
+    # The bound is on what the network computes: features, cls logits and the box conv's output. reg is that
+    # output times the stride (search px, values up to ~100 on trained weights), so it is compared divided by it;
+    # a bound of 1e-4 px would sit at float32's relative precision (~1e-6 of 100) and fail on other CPUs' kernels.
+    stride = float(model.stride)
+    worst = max(max(f["template_features_max_abs"], f["cls_max_abs"], f["reg_max_abs"] / stride) for f in figures)
+    return {"tolerance": config.tolerance, "max_abs": worst, "passed": worst <= config.tolerance,
+            "units": f"template features, cls logits, reg / {stride:g} (reg_max_abs in search px)", "cases": figures}
 
 
 def _tensor_specs(model: onnx.ModelProto, which: str, layouts: dict[str, str]) -> list[dict[str, Any]]:
@@ -308,7 +313,8 @@ def run_export(config: ExportConfig, progress: Progress = _stderr_progress) -> d
                     f"cls {c['cls_max_abs']:.3g}, reg {c['reg_max_abs']:.3g}" for c in parity["cases"]
                 )
                 raise ExportError(
-                    f"onnxruntime disagrees with PyTorch by {parity['max_abs']:.3g} > {config.tolerance:g} ({worst})"
+                    f"onnxruntime disagrees with PyTorch by {parity['max_abs']:.3g} > {config.tolerance:g} "
+                    f"({parity['units']}; {worst})"
                 )
         with _step(progress, total, total, f"writing {out_dir / MANIFEST_NAME}"):
             t_path, s_path = out_dir / TEMPLATE_FILE, out_dir / SEARCH_FILE

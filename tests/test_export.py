@@ -136,6 +136,11 @@ def test_manifest_describes_the_export(ref_export, ref_ckpt):
     assert raw["exporter"] == {"api": "torch.onnx.export(dynamo=True)", "opset": 18}
     assert raw["parity"]["passed"] and raw["parity"]["max_abs"] <= ONNX_TOL
     assert {(c["batch"], c["search_size"]) for c in raw["parity"]["cases"]} == {(1, 256), (1, 288), (3, 256), (3, 288)}
+    # the bound is in the network's units: reg (search px) counts divided by the stride it was multiplied by
+    cases = raw["parity"]["cases"]
+    assert raw["parity"]["max_abs"] == max(
+        max(c["template_features_max_abs"], c["cls_max_abs"], c["reg_max_abs"] / 16) for c in cases)
+    assert raw["parity"]["units"] == "template features, cls logits, reg / 16 (reg_max_abs in search px)"
     for role in ("template", "search"):
         assert raw["graphs"][role]["sha256"] == file_sha256(ref_export / raw["graphs"][role]["file"])
     assert [t.name for t in m.search.inputs] == ["template_features", "search"]
@@ -176,7 +181,8 @@ def reuse_graphs(ref_export, monkeypatch):
 
 def test_failed_parity_fails_export_with_figures(ref_ckpt, tmp_path, reuse_graphs):
     """A parity figure over the tolerance fails the export, names the figures, and leaves no graphs behind."""
-    with pytest.raises(ExportError, match=r"onnxruntime disagrees with PyTorch by .* > 1e-12 \(N=1 S=256: features"):
+    message = r"onnxruntime disagrees with PyTorch by .* > 1e-12 \(template features, cls logits, reg / 16 .*; N=1 S=256: feat"
+    with pytest.raises(ExportError, match=message):
         run_export(ExportConfig(ref_ckpt, tmp_path / "out", tolerance=1e-12), progress=lambda _m: None)
     assert not list((tmp_path / "out").glob("*.onnx")) and not (tmp_path / "out" / "manifest.json").exists()
 
