@@ -23,8 +23,9 @@ Then the final weights are written as float16 in the official format
 float16 rounding is measured on held-out pairs and recorded beside them.
 
 Time on the 2-vCPU development machine, 2 threads: stage 1 ~20 min, stage 2
-85-100 min (2.6-2.9 s a step), 1 h 45 min to 2 h in all. Each stage resumes from its
-last checkpoint when rerun; a finished stage is skipped.
+85-100 min (2.6-2.9 s a step), 1 h 45 min to 2 h in all (a from-scratch ``make train-demo`` in a
+fresh clone, 2026-12-12: 2 h 15 min, with test runs sharing the cores for ~15 min of it). Each stage
+resumes from its last checkpoint when rerun; a finished stage is skipped.
 
 The shipped weights came from this recipe with two differences of record:
 stage 1 ran on 1 thread (float sums in another order), and stage 2 was first
