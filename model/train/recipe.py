@@ -61,7 +61,7 @@ def demo_stages(out_dir: str | Path, threads: int = 2, device: str = "auto", pro
                          final_lr=0.0002, checkpoint_every=50, **common)
     stage2 = TrainConfig(out_dir=str(out / "stage2"), steps=2000, seed=1, lr=0.01, warmup_lr=0.002, warmup_steps=20,
                          final_lr=0.0005, scale_jitter=0.35, checkpoint_every=100,
-                         init_checkpoint=str(out / "stage1" / "weights.pth"), **common)
+                         init_checkpoint=str(Path(stage1.out_dir) / "weights.pth"), **common)
     return [stage1, stage2]
 
 
@@ -104,7 +104,7 @@ def run_recipe(out_dir: str | Path, threads: int = 2, device: str = "auto", prog
     for cfg in stages:
         summaries[Path(cfg.out_dir).name] = train(cfg)
     target = Path(ship_to) if ship_to else out / "ettrack_demo.pth"
-    summaries["shipped"] = ship(out / "stage2" / "weights.pth", target)
+    summaries["shipped"] = ship(Path(stages[-1].out_dir) / "weights.pth", target)  # the last stage's weights
     summaries["stages"] = [dataclasses.asdict(c) for c in stages]
     (out / "recipe_summary.json").write_text(json.dumps(summaries, indent=1) + "\n")
     return summaries
