@@ -25,3 +25,7 @@ class ModelFileError(EttrackError):
 
 class BoxError(InputError):
     """A bounding box is malformed, empty or outside the frame."""
+
+
+class MissingExtraError(InputError):
+    """A feature needs an optional package (an extra) that is not installed; the message names the extra."""

@@ -1,14 +1,21 @@
-"""Small helpers several packages need: a file's sha256 and timing statistics."""
+"""Small helpers several packages need: a file's sha256, timing statistics, atomic writes, optional imports."""
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
-from collections.abc import Sequence
+import importlib
+import os
+import tempfile
+from collections.abc import Iterator, Sequence
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
-__all__ = ["sha256_file", "timing_stats"]
+from .errors import MissingExtraError
+
+__all__ = ["atomic_path", "optional_import", "sha256_file", "timing_stats", "write_atomic"]
 
 
 def sha256_file(path: str | Path) -> str:
@@ -31,3 +38,51 @@ def timing_stats(seconds: Sequence[float]) -> dict[str, float]:
         return {"median_ms": float("nan"), "p10_ms": float("nan"), "p90_ms": float("nan"), "n": 0}
     return {"median_ms": float(np.median(a)), "p10_ms": float(np.percentile(a, 10)),
             "p90_ms": float(np.percentile(a, 90)), "n": int(a.size)}
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path, mode: int | None = None) -> Iterator[Path]:
+    """A temporary path beside ``path`` to write to; renamed over ``path`` when the block succeeds.
+
+    Readers (another process, a resumed run) see the old file or the new one,
+    never half of one; on an exception the temporary file is removed and
+    ``path`` is untouched. The new file gets ``mode``, else the permissions
+    of the file it replaces, else 0o644.
+    """
+    path = Path(path)
+    if mode is None:
+        mode = path.stat().st_mode & 0o7777 if path.exists() else 0o644
+    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        os.chmod(tmp, mode)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_atomic(path: str | Path, data: str | bytes, mode: int | None = None) -> None:
+    """Write ``data`` (text as UTF-8, or bytes) to ``path`` through :func:`atomic_path`."""
+    with atomic_path(path, mode) as tmp:
+        tmp.write_bytes(data.encode("utf-8") if isinstance(data, str) else data)
+
+
+def optional_import(module: str, extra: str, feature: str) -> ModuleType:
+    """``import module``, or a :class:`MissingExtraError` naming the extra that installs it (exit 2 in the CLIs).
+
+    ``feature`` is what needs it, for the message: ``"ettrack-export"``,
+    ``"--backend openvino"``. Only a missing module is turned into the error;
+    any other failure of the import propagates.
+    """
+    try:
+        return importlib.import_module(module)
+    except ImportError as e:
+        raise MissingExtraError(
+            f"{feature} needs {module.split('.')[0]}, which is not installed here ({e}): "
+            f"pip install 'ettrack[{extra}]'"
+        ) from None
