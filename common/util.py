@@ -15,7 +15,7 @@ import numpy as np
 
 from .errors import MissingExtraError
 
-__all__ = ["atomic_path", "optional_import", "sha256_file", "timing_stats", "write_atomic"]
+__all__ = ["atomic_path", "ettrack_version", "optional_import", "sha256_file", "timing_stats", "write_atomic"]
 
 
 def sha256_file(path: str | Path) -> str:
@@ -86,3 +86,13 @@ def optional_import(module: str, extra: str, feature: str) -> ModuleType:
             f"{feature} needs {module.split('.')[0]}, which is not installed here ({e}): "
             f"pip install 'ettrack[{extra}]'"
         ) from None
+
+
+def ettrack_version() -> str:
+    """The installed ettrack's version (package metadata), ``"unknown"`` in a source tree that was never installed."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("ettrack")
+    except PackageNotFoundError:
+        return "unknown"
