@@ -138,12 +138,60 @@ def test_clip_and_pair_streams_differ():
     assert not np.allclose(a, b)
 
 
-def test_generator_without_skimage(monkeypatch):
-    monkeypatch.setattr(synthetic, "load_photos", lambda: ())
-    a = synthetic.make_pair(synthetic.pair_rng(2, 0))
-    b = synthetic.make_pair(synthetic.pair_rng(2, 0))
-    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
-    assert a[0].shape == (127, 127, 3) and a[1].shape == (256, 256, 3)
+_WITHOUT_SKIMAGE = """
+import hashlib, sys
+sys.modules["skimage"] = None  # what a base install without the train extra meets: import skimage fails
+from ettrack.train import synthetic as s
+assert not s.photos_available() and s.load_photos() == ()
+p = s.make_pair(s.pair_rng(2, 0))
+assert p[0].shape == (127, 127, 3) and p[1].shape == (256, 256, 3)
+print(hashlib.sha256(b"".join(x.tobytes() for x in p)).hexdigest())
+"""
+
+
+def _pair_digest(pair) -> str:
+    import hashlib
+
+    return hashlib.sha256(b"".join(x.tobytes() for x in pair)).hexdigest()
+
+
+def test_generator_without_skimage_falls_back_to_procedural_textures():
+    """The graceful fallback run for real (skimage unimportable in a fresh interpreter): deterministic, and with
+    skimage installed here a different stream from the photographs' (which is why the CLI and the log say which)."""
+    import subprocess
+    import sys
+
+    runs = [subprocess.run([sys.executable, "-c", _WITHOUT_SKIMAGE], capture_output=True, text=True, check=True)
+            for _ in range(2)]
+    assert runs[0].stdout == runs[1].stdout and len(runs[0].stdout.strip()) == 64
+    if synthetic.photos_available():
+        assert runs[0].stdout.strip() != _pair_digest(synthetic.make_pair(synthetic.pair_rng(2, 0)))
+
+
+def test_synthetic_reexports_the_split_modules():
+    """``ettrack.train.synthetic`` is the one import other packages and tests use: every name it lists is the
+    object of the module that now defines it (render, pairs, clips), so a pair or clip is drawn by one code."""
+    from ettrack.train import clips, pairs, render
+
+    homes = {n: m for m in (render, pairs, clips) for n in m.__all__}
+    for name in synthetic.__all__:
+        if name != "main":
+            assert getattr(synthetic, name) is getattr(homes[name], name), name
+    assert set(homes) - set(synthetic.__all__) <= {"appearance", "uniquify", "photometric_jitter", "blur",
+                                                   "add_noise", "uniform_log"}
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--size", "360"], "expected HEIGHTxWIDTH"),
+    (["--size", "8x8"], "too small"),
+    (["--count", "0"], "at least 1"),
+    (["--frames", "many"], "at least 1"),
+])
+def test_clip_cli_refuses_bad_arguments_in_one_line(tmp_path, capsys, argv, message):
+    with pytest.raises(SystemExit) as e:
+        synthetic.main([str(tmp_path / "out"), *argv])
+    assert e.value.code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
 
 
 def test_skimage_photos_when_installed():

@@ -21,7 +21,7 @@ import torch
 
 from ettrack.model import load_model
 
-from .synthetic import PairConfig, pair_rng, sample_pair
+from .pairs import PairConfig, pair_rng, sample_pair
 from .train import box_iou, pair_outputs, peak_boxes
 
 __all__ = ["size_response", "main"]

@@ -15,13 +15,13 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
 from pathlib import Path
 from typing import Sequence
 
+from ettrack.common.util import atomic_path, write_atomic
 from ettrack.model import DEMO_NOTE, load_model, save_checkpoint
 
-from .synthetic import PairConfig, pair_rng, sample_pair
+from .pairs import PairConfig, pair_rng, sample_pair
 from .train import TrainConfig, pair_outputs, train
 
 __all__ = ["demo_stages", "ship", "run_recipe", "main"]
@@ -51,13 +51,12 @@ def ship(trained: str | Path, out_path: str | Path, check_pairs: int = 8) -> dic
     trained, out_path = Path(trained), Path(out_path)
     model = load_model(trained)
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out_path.with_name(out_path.name + ".tmp")
-    save_checkpoint(model, tmp, half=True, note=DEMO_NOTE,
-                    recipe="ettrack.train.recipe (make train-demo)", source=trained.name)
-    shipped = load_model(tmp)
-    pairs = [sample_pair(pair_rng(SHIP_CHECK_SEED, (k,)), PairConfig()) for k in range(check_pairs)]
-    (c32, r32), (c16, r16) = pair_outputs(model, pairs), pair_outputs(shipped, pairs)
-    os.replace(tmp, out_path)
+    with atomic_path(out_path) as tmp:  # in place only once it loads back strictly
+        save_checkpoint(model, tmp, half=True, note=DEMO_NOTE,
+                        recipe="ettrack.train.recipe (make train-demo)", source=trained.name)
+        shipped = load_model(tmp)
+        pairs = [sample_pair(pair_rng(SHIP_CHECK_SEED, (k,)), PairConfig()) for k in range(check_pairs)]
+        (c32, r32), (c16, r16) = pair_outputs(model, pairs), pair_outputs(shipped, pairs)
     figures = {
         "file": out_path.name,
         "bytes": out_path.stat().st_size,
@@ -67,7 +66,7 @@ def ship(trained: str | Path, out_path: str | Path, check_pairs: int = 8) -> dic
         "reg_max_abs_px": float((r32 - r16).abs().max()),
         "reg_max_rel": float(((r32 - r16).abs() / r32.abs().clamp_min(1.0)).max()),
     }
-    out_path.with_suffix(".json").write_text(json.dumps(figures, indent=1) + "\n")
+    write_atomic(out_path.with_suffix(".json"), json.dumps(figures, indent=1) + "\n")
     return figures
 
 
@@ -82,7 +81,7 @@ def run_recipe(out_dir: str | Path, threads: int = 2, device: str = "auto", prog
     target = Path(ship_to) if ship_to else out / "ettrack_demo.pth"
     summaries["shipped"] = ship(Path(stages[-1].out_dir) / "weights.pth", target)  # the last stage's weights
     summaries["stages"] = [dataclasses.asdict(c) for c in stages]
-    (out / "recipe_summary.json").write_text(json.dumps(summaries, indent=1) + "\n")
+    write_atomic(out / "recipe_summary.json", json.dumps(summaries, indent=1) + "\n")
     return summaries
 
 

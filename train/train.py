@@ -1,7 +1,7 @@
 """Train E.T.Track on synthetic pairs: ``train(TrainConfig)`` and ``python -m ettrack.train.train``.
 
 LightTrack / Ocean's recipe (which E.T.Track's training follows) scaled to a
-CPU budget: pairs from :mod:`.synthetic` generated on the fly and seeded by
+CPU budget: pairs from :mod:`.pairs` generated on the fly and seeded by
 (seed, step, index in the batch), so a run is reproducible and a resumed run
 (rerun the same command) sees exactly the batches it would have seen; SGD with
 warm-up and log or cosine decay; losses from :mod:`.targets`. The optimiser,
@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import re
 import sys
 import time
@@ -24,12 +23,16 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
+from tqdm import tqdm
 
+from ettrack.common.errors import MissingExtraError
+from ettrack.common.util import atomic_path, optional_import, write_atomic
 from ettrack.model import ETTrack, read_state_dict, save_checkpoint
 from ettrack.model.checkpoint import strip_module_prefix
 from ettrack.model.preprocess import normalise
 
-from .synthetic import PairConfig, pair_rng, photos_available, sample_pair
+from .pairs import PairConfig, pair_rng, sample_pair
+from .render import photos_available
 from .targets import grid_points, make_targets, reg_iou_loss, weighted_bce
 
 __all__ = ["TrainConfig", "PairBatches", "train", "lr_at", "latest_checkpoint", "box_iou", "peak_boxes", "pair_outputs",
@@ -157,7 +160,7 @@ def peak_boxes(cls: torch.Tensor, reg: torch.Tensor, search_size: int) -> np.nda
 
 @torch.no_grad()
 def pair_outputs(model: ETTrack, pairs, device: torch.device | str = "cpu") -> tuple[torch.Tensor, torch.Tensor]:
-    """(cls, reg) of ``model`` on a list of :class:`.synthetic.Pair`, batched as one call."""
+    """(cls, reg) of ``model`` on a list of :class:`.pairs.Pair`, batched as one call."""
     z = normalise(torch.from_numpy(np.stack([p.template for p in pairs])).to(device))
     x = normalise(torch.from_numpy(np.stack([p.search for p in pairs])).to(device))
     return model(z, x)
@@ -193,22 +196,20 @@ def latest_checkpoint(out_dir: str | Path) -> Path | None:
     return found[-1][1] if found else None
 
 
-def _atomic_json(path: Path, obj: Any) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=1))
-    os.replace(tmp, path)
+def _write_json(path: Path, obj: Any) -> None:
+    """A log or summary, written atomically: a run interrupted while writing keeps the previous one."""
+    write_atomic(path, json.dumps(obj, indent=1))
 
 
 def _save_state(model, opt, step: int, cfg: TrainConfig, log: dict) -> Path:
     d = Path(cfg.out_dir) / "checkpoints"
     d.mkdir(parents=True, exist_ok=True)
     path = d / f"step_{step:07d}.pth"
-    tmp = path.with_name(path.name + ".tmp")
-    save_checkpoint(
-        model, tmp, epoch=step, step=step, optimizer=opt.state_dict(), config=asdict(cfg),
-        torch_rng=torch.get_rng_state(), log=json.dumps(log),
-    )
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:  # a run killed while saving resumes from the previous checkpoint
+        save_checkpoint(
+            model, tmp, epoch=step, step=step, optimizer=opt.state_dict(), config=asdict(cfg),
+            torch_rng=torch.get_rng_state(), log=json.dumps(log),
+        )
     old = sorted(p for p in d.iterdir() if CKPT_RE.match(p.name))
     for p in old[: max(0, len(old) - max(1, cfg.keep_checkpoints))]:
         p.unlink()
@@ -231,13 +232,14 @@ def _device(name: str) -> torch.device:
 
 
 def _plot(log: dict, path: Path) -> None:
+    """The loss curves as ``loss.png``; without matplotlib (the ``plot`` extra) a note says it was not drawn."""
     try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
+        matplotlib = optional_import("matplotlib", "plot", f"{path.name}, the training's loss plot,")
+    except MissingExtraError as e:
+        print(f"note: {e}", file=sys.stderr)
         return
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
     rec = log["records"]
     if not rec:
         return
@@ -258,8 +260,6 @@ def _plot(log: dict, path: Path) -> None:
 
 def train(cfg: TrainConfig) -> dict[str, Any]:
     """Run (or resume) the training described by ``cfg``; return the summary written to ``summary.json``."""
-    from tqdm import tqdm
-
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if cfg.threads > 0:
@@ -337,28 +337,27 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
                                    "reg": round(float(m[2]), 5), "s_per_step": round(float(np.mean(step_times[-cfg.log_every:])), 3),
                                    "elapsed_s": round(time.perf_counter() - t_run, 1)})
             window = window[-cfg.log_every:]
-            _atomic_json(out / "train_log.json", log)
+            _write_json(out / "train_log.json", log)
         if step % cfg.checkpoint_every == 0 or step == cfg.steps:
             if len(val):
                 v = {"step": step, **validate(model, val, cfg, device)}
                 log["val"].append(v)
                 bar.write(f"step {step}: " + ", ".join(f"{k} {x}" for k, x in v.items() if k != "step"))
             _save_state(model, opt, step, cfg, log)
-            _atomic_json(out / "train_log.json", log)
+            _write_json(out / "train_log.json", log)
             t0 = time.perf_counter()  # validation and saving are not step time
         elif step == end:  # stopped early: keep the state to resume from
             _save_state(model, opt, step, cfg, log)
-            _atomic_json(out / "train_log.json", log)
+            _write_json(out / "train_log.json", log)
     bar.close()
     if step < cfg.steps:
         print(f"stopped at step {step} of {cfg.steps}; run again to resume", file=sys.stderr)
         return {"steps": step, "stopped": True, "checkpoint": str(latest_checkpoint(out))}
 
     final = out / "weights.pth"
-    tmp = final.with_name(final.name + ".tmp")
-    save_checkpoint(model, tmp, epoch=step, step=step, recipe="ettrack.train synthetic pairs",
-                    config=json.dumps(asdict(cfg)))
-    os.replace(tmp, final)
+    with atomic_path(final) as tmp:
+        save_checkpoint(model, tmp, epoch=step, step=step, recipe="ettrack.train synthetic pairs",
+                        config=json.dumps(asdict(cfg)))
     last = log["records"][-1] if log["records"] else {}
     summary = {
         "weights": str(final),
@@ -374,8 +373,8 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         "resumed_at": log.get("resumed", []),
         "torch": torch.__version__,
     }
-    _atomic_json(out / "summary.json", summary)
-    _atomic_json(out / "train_log.json", log)
+    _write_json(out / "summary.json", summary)
+    _write_json(out / "train_log.json", log)
     _plot(log, out / "loss.png")
     return summary
 
