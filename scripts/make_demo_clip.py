@@ -13,6 +13,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ettrack.common.util import write_atomic
+
 
 def smooth_texture(rng: np.random.Generator, h: int, w: int, scale: int, lo: int, hi: int) -> np.ndarray:
     """Colour noise blurred to blobs of about ``scale`` pixels."""
@@ -41,7 +43,7 @@ def make_clip(out: Path, frames: int = 60, size: tuple[int, int] = (240, 320), s
         frame = np.clip(frame.astype(np.int16) + noise, 0, 255).astype(np.uint8)
         cv2.imwrite(str(out / "img" / f"{i + 1:04d}.jpg"), frame, [cv2.IMWRITE_JPEG_QUALITY, 85])
         lines.append(f"{x},{y},{ow},{oh}")
-    (out / "groundtruth_rect.txt").write_text("\n".join(lines) + "\n")
+    write_atomic(out / "groundtruth_rect.txt", "\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

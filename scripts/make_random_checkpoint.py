@@ -14,6 +14,7 @@ from pathlib import Path
 
 import torch
 
+from ettrack.common.util import atomic_path
 from ettrack.model import ETTrack, save_checkpoint
 
 
@@ -29,7 +30,8 @@ def main() -> None:
         # instead of all-zero distances, which make the reference's size penalty 0/0.
         model.reg_pred_head.bbox_pred.bias.fill_(2.0)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    save_checkpoint(model, args.out, epoch=0, note="UNTRAINED random weights (seed %d): pipeline checks only" % args.seed)
+    with atomic_path(args.out) as tmp:
+        save_checkpoint(model, tmp, epoch=0, note="UNTRAINED random weights (seed %d): pipeline checks only" % args.seed)
     print(f"wrote {args.out} (untrained, random weights, seed {args.seed})")
 
 

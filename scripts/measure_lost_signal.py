@@ -20,6 +20,7 @@ import numpy as np
 
 from ettrack.common.geometry import iou
 from ettrack.common.params import StatusParams
+from ettrack.common.util import write_atomic
 from ettrack.eval.metrics import LostCounts, lost_vs_absent
 from ettrack.runtime.status import status_sequence
 
@@ -44,7 +45,7 @@ def track(out: Path, onnx: Path, count: int, first_seed: int, frames: int, threa
             "iou": np.nan_to_num(iou(clip.first_target, seq.ground_truth)).tolist(),
         }
         print(f"{seq.name}: {int((~seq.visible).sum())} absent frames, {clip.update_fps:.0f} FPS", flush=True)
-    (out / "scores.json").write_text(json.dumps(result))
+    write_atomic(out / "scores.json", json.dumps(result))
     return result
 
 

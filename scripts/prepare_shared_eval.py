@@ -16,6 +16,8 @@ from pathlib import Path
 
 import cv2
 
+from ettrack.common.util import write_atomic
+
 
 def prepare(shared: Path, out: Path) -> list[Path]:
     made = []
@@ -48,7 +50,7 @@ def prepare(shared: Path, out: Path) -> list[Path]:
         polygons = (bag / "groundtruth_polygon.txt").read_text().splitlines()
         if n == 0 or len(polygons) < n:
             raise SystemExit(f"{bag}: {n} frames read, {len(polygons)} ground-truth lines")
-        (seq / "groundtruth.txt").write_text("\n".join(polygons[:n]) + "\n")
+        write_atomic(seq / "groundtruth.txt", "\n".join(polygons[:n]) + "\n")
         made.append(seq.parent)
     return made
 
