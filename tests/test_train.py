@@ -194,6 +194,13 @@ def test_clip_cli_refuses_bad_arguments_in_one_line(tmp_path, capsys, argv, mess
     assert not (tmp_path / "out").exists()
 
 
+def test_clip_cli_names_an_unwritable_output_in_one_line(tmp_path, capsys):
+    (tmp_path / "file").write_text("not a folder")
+    assert synthetic.main([str(tmp_path / "file" / "out"), "--count", "1", "--frames", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "cannot write the clips to" in err and len(err.strip().splitlines()) == 1
+
+
 def test_skimage_photos_when_installed():
     pytest.importorskip("skimage")
     photos = synthetic.load_photos()
@@ -379,3 +386,20 @@ def test_shipped_demo_weights_measure_size():
     r = size_response(load_model(DEMO_WEIGHTS), pairs=48)
     assert r["size_slope"] > 0.4 and abs(r["size_bias_log"]) < 0.15, r
     assert r["peak_iou"] > 0.6 and r["success50"] > 0.8, r
+
+
+def test_train_commands_refuse_a_missing_checkpoint_in_one_line(tmp_path, capsys):
+    """train, recipe --ship-only and diagnose: the user's error is one line and exit 2 (run_cli), no traceback."""
+    from ettrack.train import diagnose, recipe
+    from ettrack.train import train as train_module
+
+    missing = str(tmp_path / "missing.pth")
+    calls = [
+        (train_module.main, ["--out", str(tmp_path / "run"), "--init", missing, "--steps", "1", "--no-progress"]),
+        (recipe.main, ["--out", str(tmp_path / "recipe"), "--ship-only", missing]),
+        (diagnose.main, [missing]),
+    ]
+    for main, argv in calls:
+        assert main(argv) == 2, main.__module__
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "checkpoint not found" in err and missing in err, err

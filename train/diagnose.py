@@ -22,7 +22,7 @@ import torch
 from ettrack.model import load_model
 
 from .pairs import PairConfig, pair_rng, sample_pair
-from .train import box_iou, pair_outputs, peak_boxes
+from .train import box_iou, pair_outputs, peak_boxes, run_cli
 
 __all__ = ["size_response", "main"]
 
@@ -62,8 +62,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
-    print(json.dumps(size_response(load_model(args.checkpoint), args.pairs), indent=1))
-    return 0
+
+    def body() -> int:
+        print(json.dumps(size_response(load_model(args.checkpoint), args.pairs), indent=1))
+        return 0
+
+    return run_cli(ap.prog, body)
 
 
 if __name__ == "__main__":

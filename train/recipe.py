@@ -22,7 +22,7 @@ from ettrack.common.util import atomic_path, write_atomic
 from ettrack.model import DEMO_NOTE, load_model, save_checkpoint
 
 from .pairs import PairConfig, pair_rng, sample_pair
-from .train import TrainConfig, pair_outputs, train
+from .train import TrainConfig, pair_outputs, run_cli, train
 
 __all__ = ["demo_stages", "ship", "run_recipe", "main"]
 
@@ -95,13 +95,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="only convert these trained weights to the shipped float16 checkpoint")
     ap.add_argument("--no-progress", dest="progress", action="store_false")
     args = ap.parse_args(argv)
-    if args.ship_only:
-        figures = ship(args.ship_only, args.ship_to or Path(args.out) / "ettrack_demo.pth")
+
+    def body() -> int:
+        if args.ship_only:
+            figures = ship(args.ship_only, args.ship_to or Path(args.out) / "ettrack_demo.pth")
+        else:
+            figures = run_recipe(args.out, args.threads, args.device, args.progress, args.ship_to)["shipped"]
         print(json.dumps(figures, indent=1))
         return 0
-    summary = run_recipe(args.out, args.threads, args.device, args.progress, args.ship_to)
-    print(json.dumps(summary["shipped"], indent=1))
-    return 0
+
+    return run_cli(ap.prog, body)
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ docs/training.md, "Data".
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Sequence
 
@@ -119,7 +120,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                          "ettrack-eval --format lasot).")
     args = ap.parse_args(argv)
     write = write_absence_clips if args.absence else write_clips
-    paths = write(args.out, args.count, args.first_seed, frames=args.frames, size=args.size)
+    try:
+        paths = write(args.out, args.count, args.first_seed, frames=args.frames, size=args.size)
+    except OSError as e:  # a folder that cannot be made or written: the user's to fix, in one line
+        print(f"{ap.prog}: cannot write the clips to {args.out}: {e.strerror or e}"
+              f"{f' ({e.filename})' if e.filename else ''}", file=sys.stderr)
+        return 2
     source = ("skimage photos + procedural textures" if photos_available() else
               "procedural textures only: without scikit-image the clips differ from a full install's; "
               "pip install 'ettrack[train]'")

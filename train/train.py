@@ -18,14 +18,14 @@ import sys
 import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
-from ettrack.common.errors import MissingExtraError
+from ettrack.common.errors import EttrackError, MissingExtraError
 from ettrack.common.util import atomic_path, optional_import, write_atomic
 from ettrack.model import ETTrack, read_state_dict, save_checkpoint
 from ettrack.model.checkpoint import strip_module_prefix
@@ -36,7 +36,7 @@ from .render import photos_available
 from .targets import grid_points, make_targets, reg_iou_loss, weighted_bce
 
 __all__ = ["TrainConfig", "PairBatches", "train", "lr_at", "latest_checkpoint", "box_iou", "peak_boxes", "pair_outputs",
-           "main"]
+           "run_cli", "main"]
 
 STRIDE = 16
 VAL_SEED_OFFSET = 1_000_003  # validation pairs come from seed + this (never a training seed in practice)
@@ -411,13 +411,30 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
+def run_cli(prog: str, body: Callable[[], int]) -> int:
+    """Run a training command's body; a user's error (a missing or foreign checkpoint, an output folder that
+    cannot be written) is one line on stderr and exit 2, never a traceback. The train commands share it."""
+    try:
+        return body()
+    except EttrackError as e:
+        print(f"{prog}: {e}", file=sys.stderr)
+        return e.exit_code
+    except OSError as e:
+        print(f"{prog}: {e.strerror or e}{f' ({e.filename})' if e.filename else ''}", file=sys.stderr)
+        return 2
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    args = vars(_parser().parse_args(argv))
+    ap = _parser()
+    args = vars(ap.parse_args(argv))
     names = {f.name for f in fields(TrainConfig)}
     cfg = TrainConfig(out_dir=args.pop("out"), **{k: v for k, v in args.items() if k in names})
-    summary = train(cfg)
-    print(json.dumps(summary, indent=1))
-    return 0
+
+    def body() -> int:
+        print(json.dumps(train(cfg), indent=1))
+        return 0
+
+    return run_cli(ap.prog, body)
 
 
 if __name__ == "__main__":
