@@ -11,10 +11,11 @@ as the stream delivers, and hands out frames in one of two modes:
   most, then the reader waits and the stream's own buffers fill), none is
   dropped, and the latency grows as long as the tracker is slower.
 
-Each frame comes as a :class:`LiveFrame`: its stream index (frames read
-from the stream before it, dropped ones included), and when the reader got
-it (wall clock for records, ``perf_counter`` for latencies). Frame 0, the
-one the initial boxes refer to, is always handed out first.
+Each frame comes as a :class:`~.sources.Frame`, the shape every frame source
+yields: its stream index (frames read from the stream before it, dropped
+ones included), its image, and when the reader got it (wall clock for
+records, ``perf_counter`` for latencies). Frame 0, the one the initial boxes
+refer to, is always handed out first.
 
 Opening is bounded (``open_timeout_s``, and ``read_timeout_s`` for the first
 frame: FFmpeg's own default is 30 s each) and a failure is an
@@ -35,18 +36,22 @@ import math
 import re
 import threading
 import time
+import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 import cv2
 import numpy as np
 
 from ettrack.common.errors import InputError
 
-from .sources import to_bgr
+from .sources import Frame, read_capture, to_bgr
 
-__all__ = ["StreamOptions", "LiveFrame", "StreamStats", "LiveStream", "is_stream_url"]
+__all__ = ["StreamOptions", "StreamStats", "LiveStream", "is_stream_url"]
+
+#: The 0.2 name of what a :class:`LiveStream` yields: since 0.3 every source yields :class:`~.sources.Frame`.
+LiveFrame = Frame
 
 _URL = re.compile(r"^[A-Za-z][A-Za-z0-9+.\-]*://")
 
@@ -86,20 +91,6 @@ class StreamOptions:
         return [min(self.max_delay_s, self.reconnect_delay_s * self.backoff ** k) for k in range(self.reconnects)]
 
 
-@dataclass(frozen=True)
-class LiveFrame:
-    """One frame as read: BGR pixels, stream index (dropped frames counted), capture times."""
-
-    frame: np.ndarray
-    index: int
-    captured: float  # time.time() when the reader got it
-    captured_mono: float  # time.perf_counter() at the same moment
-
-    def latency_s(self, now: float | None = None) -> float:
-        """Seconds from capture to ``now`` (a ``perf_counter`` value; default: now)."""
-        return (time.perf_counter() if now is None else now) - self.captured_mono
-
-
 @dataclass
 class StreamStats:
     """Counts so far: frames ``read`` from the stream, ``handed`` out, ``dropped``, ``left``, reconnects.
@@ -132,22 +123,18 @@ def _open_capture(source: str | int | Path, opts: StreamOptions) -> cv2.VideoCap
     return cv2.VideoCapture(source, cv2.CAP_FFMPEG, params)
 
 
-def _read(cap: cv2.VideoCapture) -> np.ndarray | None:
-    ok, frame = cap.read()
-    return frame if ok and frame is not None and frame.size else None
-
-
 class LiveStream:
-    """A camera (int), stream URL (str) or video file (Path) read by a thread; iterate for :class:`LiveFrame`.
+    """A camera (int), stream URL (str) or video file (Path) read by a thread; iterate for :class:`Frame`.
 
     Opens and decodes the first frame in the constructor (bounded; raises
     :class:`InputError`), then reads on in the background until the stream
     ends or :meth:`close`. Attributes as a :class:`~.sources.FrameSource`'s:
     ``name``, ``fps``, ``length`` (None), ``width``, ``height``,
     ``frame_size``, ``stopped_early``; plus ``stats`` (:class:`StreamStats`)
-    and ``last`` (the frame handed out last). :meth:`frames` gives the bare
-    arrays for :func:`~.loop.track_sequence`; ``last`` then says which
-    stream frame each record is of.
+    and ``last`` (the frame handed out last). Iteration yields
+    :class:`~.sources.Frame`, as every source does; :meth:`images` gives the
+    bare arrays for :func:`~.loop.track_sequence`, and ``last`` then says
+    which stream frame each record is of.
     """
 
     kind = "stream"
@@ -161,16 +148,16 @@ class LiveStream:
         self.length: int | None = None
         self.stats = StreamStats()
         self.stopped_early: str | None = None
-        self.last: LiveFrame | None = None
+        self.last: Frame | None = None
         self._what = _describe(source)
         self._cond = threading.Condition()
         self._stop = threading.Event()
         self._ended = False
         self._end_reason: str | None = None
         self._closed = False
-        self._first: LiveFrame | None = None  # frame 0, handed out before anything else
-        self._slot: LiveFrame | None = None  # real time: the newest frame not yet handed out
-        self._queue: collections.deque[LiveFrame] = collections.deque()  # every frame: in order
+        self._first: Frame | None = None  # frame 0, handed out before anything else
+        self._slot: Frame | None = None  # real time: the newest frame not yet handed out
+        self._queue: collections.deque[Frame] = collections.deque()  # every frame: in order
 
         t0 = time.monotonic()
         cap = _open_capture(source, opts)
@@ -179,23 +166,19 @@ class LiveStream:
             raise InputError(f"cannot open {self._what} ({_open_hint(source, time.monotonic() - t0, opts)})")
         fps = cap.get(cv2.CAP_PROP_FPS)
         self.fps = float(fps) if math.isfinite(fps) and 0 < fps < 1000 else None
-        raw = _read(cap)
+        raw = read_capture(cap)
         if raw is None:
             cap.release()
             raise InputError(f"{self._what} opened but delivered no frame within {opts.read_timeout_s:g} s")
-        first = self._stamp(to_bgr(raw), 0)
-        self.height, self.width = first.frame.shape[:2]
+        first = Frame.now(0, to_bgr(raw))
+        self.height, self.width = first.image.shape[:2]
         self._first = first
         self.stats.read = 1
-        self._first_frame = first.frame
+        self._first_frame = first.image
         self._thread = threading.Thread(target=self._run, args=(cap,), name=f"ettrack-live-{self.name}", daemon=True)
         self._thread.start()
 
     # ------------------------------------------------------------------ reader thread
-
-    @staticmethod
-    def _stamp(frame: np.ndarray, index: int) -> LiveFrame:
-        return LiveFrame(frame, index, time.time(), time.perf_counter())
 
     def _run(self, cap: cv2.VideoCapture | None) -> None:
         opts = self.options
@@ -207,7 +190,7 @@ class LiveStream:
                     wait = t_start + self.stats.read / opts.pace_fps - time.perf_counter()
                     if wait > 0 and self._stop.wait(wait):
                         break
-                raw = _read(cap)
+                raw = read_capture(cap)
                 if raw is None:
                     cap.release()
                     cap = None
@@ -246,7 +229,7 @@ class LiveStream:
             t0 = time.monotonic()
             cap = _open_capture(self.source, opts)
             if cap.isOpened():
-                raw = _read(cap)
+                raw = read_capture(cap)
                 if raw is not None:
                     with self._cond:
                         self.stats.reconnects += 1
@@ -265,7 +248,7 @@ class LiveStream:
         with self._cond:
             if self._stop.is_set():  # closed meanwhile: the frame is not counted, the stream is done
                 return
-            lf = self._stamp(frame, self.stats.read)
+            lf = Frame.now(self.stats.read, frame)
             if self.options.realtime:
                 if self._slot is not None:
                     self.stats.dropped += 1
@@ -290,10 +273,10 @@ class LiveStream:
         """``(width, height)``, the order cv2 uses; every frame handed out has it."""
         return (self.width, self.height)
 
-    def __iter__(self) -> Iterator[LiveFrame]:
+    def __iter__(self) -> Iterator[Frame]:
         return self
 
-    def __next__(self) -> LiveFrame:
+    def __next__(self) -> Frame:
         with self._cond:
             while True:
                 if self._closed:
@@ -316,10 +299,16 @@ class LiveStream:
             self.last = lf
             return lf
 
-    def frames(self) -> Iterator[np.ndarray]:
-        """The frames alone, for :func:`~.loop.track_sequence`; :attr:`last` is the current one's :class:`LiveFrame`."""
+    def images(self) -> Iterator[np.ndarray]:
+        """The images alone, for :func:`~.loop.track_sequence`; :attr:`last` is the current one's :class:`Frame`."""
         for lf in self:
-            yield lf.frame
+            yield lf.image
+
+    def frames(self) -> Iterator[np.ndarray]:
+        """0.2's name of :meth:`images` (deprecated)."""
+        warnings.warn("LiveStream.frames() is deprecated since ettrack 0.3: use LiveStream.images() (every source "
+                      "has it)", DeprecationWarning, stacklevel=2)
+        return self.images()
 
     def close(self) -> None:
         """Stop the reader (bounded by the read timeout); frames still waiting count as ``left``. Idempotent."""

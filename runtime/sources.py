@@ -1,9 +1,12 @@
 """Frame sources: video files, image folders, OTB sequence folders and cameras.
 
 :func:`open_source` turns the user's ``SOURCE`` argument into a
-:class:`FrameSource`, an iterator of ``(index, frame)`` pairs where ``frame`` is
-an ``HxWx3`` ``uint8`` BGR array (grayscale and 4-channel input is converted)
-and ``index`` counts from 0.
+:class:`FrameSource`, an iterator of :class:`Frame`: ``index`` (from 0),
+``image`` (an ``HxWx3`` ``uint8`` BGR array; grayscale, 4-channel and 16-bit
+input is converted) and when it was read. The live reader
+(:class:`~.live.LiveStream`) yields the same :class:`Frame`, so code written
+for a file runs on a camera or a stream URL unchanged; ``images()`` gives the
+bare arrays (what :func:`~.loop.track_sequence` takes).
 
 Problems the user can fix are raised as :class:`~ettrack.common.errors.InputError`
 *when the source is opened*: :func:`open_source` already decodes the first
@@ -23,8 +26,11 @@ from __future__ import annotations
 import math
 import os
 import re
+import time
+import warnings
+from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 import cv2
 import numpy as np
@@ -33,6 +39,8 @@ from ettrack.common.errors import InputError
 
 __all__ = [
     "IMAGE_EXTENSIONS",
+    "CaptureSource",
+    "Frame",
     "FrameSource",
     "VideoSource",
     "CameraSource",
@@ -40,6 +48,8 @@ __all__ = [
     "open_source",
     "list_images",
     "natural_key",
+    "read_capture",
+    "read_image",
     "to_bgr",
 ]
 
@@ -79,6 +89,8 @@ def to_bgr(frame: np.ndarray) -> np.ndarray:
     Anything else raises :class:`InputError`; emptiness is checked first, so
     OpenCV never sees an empty frame.
     """
+    if isinstance(frame, Frame):
+        raise InputError("a frame must be a numpy array, got a Frame: pass frame.image")
     if not isinstance(frame, np.ndarray):
         raise InputError(f"a frame must be a numpy array, got {type(frame).__name__}")
     if frame.size == 0:
@@ -99,8 +111,70 @@ def to_bgr(frame: np.ndarray) -> np.ndarray:
     return frame
 
 
+@dataclass(frozen=True, eq=False)
+class Frame:
+    """One frame as every source yields it: index, BGR pixels, and when it was read.
+
+    One shape for files, folders, cameras and live streams, so a loop written
+    for one runs on all. ``index`` counts from 0; for a live stream it is the
+    stream's frame number (frames dropped in real-time mode counted), so gaps
+    show what was skipped. ``image`` is ``HxWx3`` ``uint8`` BGR, contiguous.
+    ``captured_at`` is ``time.time()`` when the frame was read (for records),
+    ``captured_mono`` ``time.perf_counter()`` at that moment (for latencies).
+    """
+
+    index: int
+    image: np.ndarray
+    captured_at: float
+    captured_mono: float
+
+    @classmethod
+    def now(cls, index: int, image: np.ndarray) -> "Frame":
+        """``image`` as frame ``index``, stamped with the current time."""
+        return cls(index, image, time.time(), time.perf_counter())
+
+    def latency_s(self, now: float | None = None) -> float:
+        """Seconds from reading to ``now`` (a ``perf_counter`` value; default: now)."""
+        return (time.perf_counter() if now is None else now) - self.captured_mono
+
+    # -- 0.2 compatibility: sources yielded (index, frame) pairs, LiveFrame had .frame and .captured -------
+    def __iter__(self) -> Iterator[object]:
+        warnings.warn("unpacking a frame as (index, image) is deprecated since ettrack 0.3: sources yield Frame "
+                      "objects, use frame.index and frame.image", DeprecationWarning, stacklevel=2)
+        return iter((self.index, self.image))
+
+    @property
+    def frame(self) -> np.ndarray:
+        warnings.warn("Frame.frame is deprecated since ettrack 0.3: use Frame.image", DeprecationWarning,
+                      stacklevel=2)
+        return self.image
+
+    @property
+    def captured(self) -> float:
+        warnings.warn("Frame.captured is deprecated since ettrack 0.3: use Frame.captured_at", DeprecationWarning,
+                      stacklevel=2)
+        return self.captured_at
+
+
+def read_capture(cap: cv2.VideoCapture) -> np.ndarray | None:
+    """The next frame of an OpenCV capture, or ``None`` when there is none: the one ``cap.read`` check.
+
+    ``read`` can report success with no pixels (some backends at a stream's
+    end), so both the flag and the array are checked; every capture in the
+    runtime (videos, cameras, live streams) reads through here.
+    """
+    ok, frame = cap.read()
+    return frame if ok and frame is not None and frame.size else None
+
+
+def read_image(path: str | os.PathLike) -> np.ndarray | None:
+    """``path`` decoded as BGR (``cv2.imread``, gray and RGBA converted), or ``None`` when it cannot be."""
+    frame = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    return frame if frame is not None and frame.size else None
+
+
 class FrameSource:
-    """Iterator of ``(index, frame)``; base class of every source kind.
+    """Iterator of :class:`Frame`; base class of every source kind.
 
     Attributes:
         name: short name for the source (file stem, sequence folder name or
@@ -168,10 +242,10 @@ class FrameSource:
         """``(width, height)`` of the first frame, the order cv2 uses."""
         return (self.width, self.height)
 
-    def __iter__(self) -> Iterator[tuple[int, np.ndarray]]:
+    def __iter__(self) -> Iterator[Frame]:
         return self
 
-    def __next__(self) -> tuple[int, np.ndarray]:
+    def __next__(self) -> Frame:
         if self._closed or self._exhausted:
             raise StopIteration
         if self._pending is not None:
@@ -186,7 +260,12 @@ class FrameSource:
             frame = to_bgr(raw)
         index = self.frames_read
         self.frames_read += 1
-        return index, frame
+        return Frame.now(index, frame)
+
+    def images(self) -> Iterator[np.ndarray]:
+        """The frames' images alone, in order: what :func:`~.loop.track_sequence` takes."""
+        for frame in self:
+            yield frame.image
 
     def close(self) -> None:
         """Release the file/camera; further iteration yields nothing."""
@@ -212,7 +291,19 @@ def _capture_fps(cap: cv2.VideoCapture) -> float | None:
     return float(fps) if math.isfinite(fps) and fps > 0 else None
 
 
-class VideoSource(FrameSource):
+class CaptureSource(FrameSource):
+    """A source read from an OpenCV capture (a video file or a camera): :func:`read_capture`, then release."""
+
+    _cap: cv2.VideoCapture
+
+    def _read(self) -> np.ndarray | None:
+        return read_capture(self._cap)
+
+    def _release(self) -> None:
+        self._cap.release()
+
+
+class VideoSource(CaptureSource):
     """Frames of a video file read with ``cv2.VideoCapture``.
 
     ``length`` is ``CAP_PROP_FRAME_COUNT`` when the container reports one.
@@ -234,10 +325,6 @@ class VideoSource(FrameSource):
         self._video_path = path
         super().__init__(path.stem, path, _capture_fps(self._cap), length)
 
-    def _read(self) -> np.ndarray | None:
-        ok, frame = self._cap.read()
-        return frame if ok and frame is not None and frame.size else None
-
     def _first_frame_error(self) -> str:
         return f"empty or unreadable video: {self._video_path} (no frame could be decoded)"
 
@@ -249,11 +336,8 @@ class VideoSource(FrameSource):
             )
         return None
 
-    def _release(self) -> None:
-        self._cap.release()
 
-
-class CameraSource(FrameSource):
+class CameraSource(CaptureSource):
     """Live frames of camera ``index`` (``cv2.VideoCapture(index)``).
 
     A camera has no end: ``length`` is ``None`` and any failed read (unplugged
@@ -270,18 +354,11 @@ class CameraSource(FrameSource):
             raise InputError(f"cannot open camera {index} (no such device, or it is busy)")
         super().__init__(f"camera{index}", None, _capture_fps(self._cap), None)
 
-    def _read(self) -> np.ndarray | None:
-        ok, frame = self._cap.read()
-        return frame if ok and frame is not None and frame.size else None
-
     def _first_frame_error(self) -> str:
         return f"camera {self.index} opened but delivered no frame"
 
     def _end_reason(self) -> str | None:
         return f"camera {self.index} stopped delivering frames after {self.frames_read} frames"
-
-    def _release(self) -> None:
-        self._cap.release()
 
 
 class ImageFolderSource(FrameSource):
@@ -314,8 +391,8 @@ class ImageFolderSource(FrameSource):
         if self._next >= len(self.files):
             return None
         path = self.files[self._next]
-        frame = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        if frame is None or frame.size == 0:
+        frame = read_image(path)
+        if frame is None:
             self._bad = path
             return None
         self._next += 1

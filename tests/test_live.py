@@ -86,7 +86,7 @@ def test_realtime_drops_frames_and_hands_out_the_newest():
     with MjpegServer(FPS) as srv:
         def check(lf):
             now = time.monotonic()
-            got = read_index(lf.frame)
+            got = read_index(lf.image)
             sent = [n for n, t in list(srv.sent_at.items()) if t <= now - PERIOD]
             if lf.index > 0 and sent and max(sent) > got:
                 misses.append((got, max(sent)))
@@ -94,7 +94,7 @@ def test_realtime_drops_frames_and_hands_out_the_newest():
             frames = take(s, 16, timeout=10, work=0.12, on_frame=check)
     assert len(frames) == 16
     assert not misses, f"older frames handed out while newer ones had arrived: {misses}"
-    got = [read_index(lf.frame) for lf in frames]
+    got = [read_index(lf.image) for lf in frames]
     idx = [lf.index for lf in frames]
     assert idx == got, "stream index == the server's frame number (one client from frame 0): drops are counted"
     assert all(b > a for a, b in zip(idx, idx[1:], strict=False))
@@ -112,7 +112,7 @@ def test_every_frame_mode_drops_none_and_latency_grows():
     with MjpegServer(FPS) as srv, LiveStream(srv.url, opts(realtime=False)) as s:
         frames = take(s, 40, timeout=15, work=0.05, on_frame=lambda lf: latencies.append(lf.latency_s()))
     assert len(frames) == 40
-    got = [read_index(lf.frame) for lf in frames]
+    got = [read_index(lf.image) for lf in frames]
     assert got == list(range(40))
     assert [lf.index for lf in frames] == got
     assert s.stats.dropped == 0
@@ -126,7 +126,7 @@ def test_server_stopping_gives_reconnect_attempts_then_the_end_reason():
     with MjpegServer(FPS, stop_after=20) as srv, LiveStream(srv.url, opts(realtime=False)) as s:
         frames = take(s, 1000, timeout=15)
     elapsed = time.monotonic() - t0
-    assert [read_index(lf.frame) for lf in frames] == list(range(20)), "every frame before the break is kept"
+    assert [read_index(lf.image) for lf in frames] == list(range(20)), "every frame before the break is kept"
     assert s.stats.reconnect_attempts == 2 and s.stats.reconnects == 0
     assert s.stopped_early is not None
     assert "broke after 20 frames and 2 reconnect attempts failed" in s.stopped_early
@@ -139,7 +139,7 @@ def test_reconnect_recovers_and_indexes_run_on():
     with MjpegServer(FPS, drop_after=8) as srv, LiveStream(srv.url, opts(realtime=False, reconnects=3)) as s:
         frames = take(s, 25, timeout=15)
     assert len(frames) == 25
-    got = [read_index(lf.frame) for lf in frames]
+    got = [read_index(lf.image) for lf in frames]
     assert got == list(range(25)), "the server numbers frames across connections; none may be lost or repeated"
     assert [lf.index for lf in frames] == got
     assert s.stats.reconnects >= 2
@@ -150,8 +150,8 @@ def test_frame_size_change_stops_with_a_reason():
     """The camera restarts its stream with another size: the reader reconnects, sees it, and stops."""
     with MjpegServer(FPS, resize_at=10) as srv, LiveStream(srv.url, opts(realtime=False)) as s:
         frames = take(s, 1000, timeout=10)
-    assert [read_index(lf.frame) for lf in frames] == list(range(10))
-    assert all(lf.frame.shape == (120, 160, 3) for lf in frames), "never a frame of another geometry"
+    assert [read_index(lf.image) for lf in frames] == list(range(10))
+    assert all(lf.image.shape == (120, 160, 3) for lf in frames), "never a frame of another geometry"
     assert s.stats.reconnects == 1
     assert "changed its frame size from 160x120 to 200x120 at stream frame 10" in s.stopped_early
 
@@ -213,7 +213,7 @@ def test_video_file_every_frame_ends_normally(tmp_path):
     _write_video(video, 30)
     with LiveStream(video, opts(realtime=False)) as s:
         frames = take(s, 1000, timeout=10)
-    assert [read_index(lf.frame) for lf in frames] == list(range(30))
+    assert [read_index(lf.image) for lf in frames] == list(range(30))
     assert s.stopped_early is None and s.stats.reconnect_attempts == 0
     assert s.name == "clip"
 
@@ -225,7 +225,7 @@ def test_video_file_paced_as_a_camera_drops_in_real_time(tmp_path):
     with LiveStream(video, opts(realtime=True, pace_fps=FPS)) as s:
         frames = take(s, 1000, timeout=10, work=0.1)
     elapsed = time.monotonic() - t0
-    got = [read_index(lf.frame) for lf in frames]
+    got = [read_index(lf.image) for lf in frames]
     assert got == [lf.index for lf in frames] and got[0] == 0
     assert all(b > a for a, b in zip(got, got[1:], strict=False))
     assert s.stats.dropped > 20, "a 10 FPS consumer of a 30 FPS file skips about 2 frames in 3"
@@ -239,6 +239,6 @@ def test_stalled_stream_is_bounded_by_the_read_timeout_and_reconnected():
             LiveStream(srv.url, opts(realtime=False, read_timeout_s=1.0, reconnects=1)) as s:
         frames = take(s, 12, timeout=12)
     elapsed = time.monotonic() - t0
-    assert [read_index(lf.frame) for lf in frames] == list(range(12))
+    assert [read_index(lf.image) for lf in frames] == list(range(12))
     assert s.stats.reconnects == 2
     assert 2.0 < elapsed < 2 * (1.0 + 0.1) + 12 / FPS + 3, f"two stalls of ~1 s each took {elapsed:.1f} s"

@@ -61,12 +61,12 @@ def test_folder_natural_order(tmp_path: Path) -> None:
         assert src.name == "seq" and src.fps is None and src.length == 5
         assert src.frame_size == (W, H)
         items = list(src)
-    assert [i for i, _ in items] == [0, 1, 2, 3, 4]
+    assert [f.index for f in items] == [0, 1, 2, 3, 4]
     # written order 1,2,10,3,20 -> brightness index 0,1,2,3,4; read order 1,2,3,10,20
-    means = [round((float(f.mean()) - 10) / 20) for _, f in items]
+    means = [round((float(f.image.mean()) - 10) / 20) for f in items]
     assert means == [0, 1, 3, 2, 4]
-    for _, f in items:
-        _check_frame(f)
+    for f in items:
+        _check_frame(f.image)
     assert src.stopped_early is None and src.frames_read == 5
 
 
@@ -92,7 +92,7 @@ def test_gray_and_rgba_images_become_bgr(tmp_path: Path) -> None:
     rgba[..., 2] = 200
     rgba[..., 3] = 128
     cv2.imwrite(str(folder / "1.png"), rgba)
-    frames = [f for _, f in open_source(folder)]
+    frames = list(open_source(folder).images())
     for f in frames:
         _check_frame(f)
     assert (frames[0] == 77).all()
@@ -106,7 +106,7 @@ def test_first_frame_does_not_consume(tmp_path: Path) -> None:
     _check_frame(first)
     items = list(src)
     assert len(items) == 3
-    assert np.array_equal(items[0][1], first)
+    assert np.array_equal(items[0].image, first)
     assert np.array_equal(src.first_frame(), first)  # still available afterwards
     assert list(src) == []  # single pass
 
@@ -134,7 +134,7 @@ def test_corrupt_image_mid_sequence_stops_early(tmp_path: Path) -> None:
     src = open_source(folder)
     assert src.length == 4
     items = list(src)  # must not raise
-    assert [i for i, _ in items] == [0, 1]
+    assert [f.index for f in items] == [0, 1]
     assert src.stopped_early is not None and "0003.jpg" in src.stopped_early
     assert src.frames_read == 2
 
@@ -150,10 +150,10 @@ def test_video(tmp_path: Path, ext: str, fourcc: str) -> None:
         assert isinstance(src, VideoSource)
         assert src.name == "clip" and src.fps == pytest.approx(10.0) and src.length == 12
         items = list(src)
-    assert [i for i, _ in items] == list(range(12))
-    for i, f in items:
-        _check_frame(f)
-        assert abs(float(f.mean()) - (10 + 20 * i)) < 6
+    assert [f.index for f in items] == list(range(12))
+    for f in items:
+        _check_frame(f.image)
+        assert abs(float(f.image.mean()) - (10 + 20 * f.index)) < 6
     assert src.stopped_early is None
 
 
@@ -269,5 +269,5 @@ def test_shared_otb_crossing() -> None:
     with open_source(CROSSING) as src:
         assert src.name == "otb_crossing" and src.length == 120
         assert src.files[0].name == "0001.jpg" and src.files[-1].name == "0120.jpg"
-        _, f = next(iter(src))
+        f = next(iter(src)).image
         assert f.ndim == 3 and f.shape[2] == 3 and f.dtype == np.uint8

@@ -44,7 +44,7 @@ def run(tracker, frames, box):
 @pytest.mark.parametrize("color", ["rgb", "bgr"])
 def test_tracker_matches_reference(ref_export, dev_orbit, ref_tracks, color):
     """The reference reads frames as RGB; our graphs take BGR, the tracker flips crops when fed RGB."""
-    tracker = Tracker(ref_export, color=color)
+    tracker = Tracker.from_export(ref_export, color=color)
     boxes = run(tracker, clip_frames(dev_orbit, rgb=color == "rgb"), first_box(dev_orbit))
     assert tracker.search_size == ref_tracks["instance_size"]
     assert len(boxes) == len(ref_tracks["boxes"]) == 50
@@ -53,7 +53,7 @@ def test_tracker_matches_reference(ref_export, dev_orbit, ref_tracks, color):
 
 
 def test_scores_are_probabilities(demo_export, bundled_clip):
-    tracker = Tracker(demo_export)
+    tracker = Tracker.from_export(demo_export)
     frames = clip_frames(bundled_clip)
     tracker.init(frames[0], first_box(bundled_clip))
     scores = [tracker.update(f).score for f in frames[1:6]]
@@ -68,7 +68,8 @@ def test_status_is_reported_from_the_scores_and_leaves_the_boxes_alone(demo_expo
 
     frames = clip_frames(bundled_clip)[:12]
     box = first_box(bundled_clip)
-    default, strict = Tracker(demo_export), Tracker(demo_export, status=StatusParams(0.9999, 0.99999, 2))
+    default = Tracker.from_export(demo_export)
+    strict = Tracker.from_export(demo_export, status=StatusParams(0.9999, 0.99999, 2))
     assert default.status_params == StatusParams() and strict.status_params.frames == 2
     for attempt in range(2):  # the second init must forget the first clip's statuses
         default.init(frames[0], box)
@@ -80,7 +81,7 @@ def test_status_is_reported_from_the_scores_and_leaves_the_boxes_alone(demo_expo
         assert [r.status for r in a] == status_sequence(scores)[1:]
         assert [r.status for r in b] == status_sequence(scores, StatusParams(0.9999, 0.99999, 2))[1:]
         assert b[0].status == "tracking" and {r.status for r in b[1:]} == {"lost"}, attempt
-    multi = MultiTracker(demo_export, status=StatusParams(0.9999, 0.99999, 1))
+    multi = MultiTracker.from_export(demo_export, status=StatusParams(0.9999, 0.99999, 1))
     multi.init(frames[0], [box, [60.0, 50.0, 80.0, 60.0]])
     assert multi.statuses == ["tracking", "tracking"]
     assert [r.status for r in multi.update(frames[1])] == multi.statuses == ["lost", "lost"]
@@ -88,14 +89,14 @@ def test_status_is_reported_from_the_scores_and_leaves_the_boxes_alone(demo_expo
 
 def test_update_before_init_is_an_error(demo_export):
     with pytest.raises(RuntimeError, match="init"):
-        Tracker(demo_export).update(np.zeros((100, 100, 3), np.uint8))
+        Tracker.from_export(demo_export).update(np.zeros((100, 100, 3), np.uint8))
 
 
 def test_multitracker_agrees_with_single_trackers(demo_export, bundled_clip):
     """Three targets, one of them tiny (288 search path), in batched calls vs one tracker each."""
     frames = clip_frames(bundled_clip)[:20]
     boxes = [first_box(bundled_clip), [60.0, 50.0, 80.0, 60.0], [300.0, 200.0, 12.0, 10.0]]
-    multi = MultiTracker(demo_export)
+    multi = MultiTracker.from_export(demo_export)
     multi.init(frames[0], boxes)
     assert multi.search_sizes == [256, 256, 288]
     got = [[list(b) for b in boxes]]
@@ -103,7 +104,7 @@ def test_multitracker_agrees_with_single_trackers(demo_export, bundled_clip):
         got.append([list(r.box) for r in multi.update(f)])
     got = np.array(got)  # (frames, K, 4)
     for k, box in enumerate(boxes):
-        single = np.array(run(Tracker(demo_export), frames, box))
+        single = np.array(run(Tracker.from_export(demo_export), frames, box))
         assert np.abs(got[:, k] - single).max() <= MULTI_TOL_PX, k
 
 
@@ -132,7 +133,7 @@ def assert_valid(box, w, h):
 
 def test_target_leaving_the_frame(demo_export):
     frames = moving_square_frames(30, step=(15, 4))
-    tracker = Tracker(demo_export)
+    tracker = Tracker.from_export(demo_export)
     tracker.init(frames[0], (100, 100, 30, 30))
     for f in frames[1:]:
         assert_valid(tracker.update(f).box, 320, 240)
@@ -142,7 +143,7 @@ def test_target_leaving_the_frame(demo_export):
 def test_frames_of_any_size(demo_export, size):
     h, w = size
     frames = [np.random.default_rng(i).integers(0, 256, (h, w, 3), dtype=np.uint8) for i in range(3)]
-    tracker = Tracker(demo_export)
+    tracker = Tracker.from_export(demo_export)
     tracker.init(frames[0], (w / 4, h / 4, w / 3, h / 3))
     for f in frames[1:]:
         assert_valid(tracker.update(f).box, w, h)
@@ -150,7 +151,7 @@ def test_frames_of_any_size(demo_export, size):
 
 def test_tiny_target_uses_288(demo_export):
     frames = moving_square_frames(5, size=(480, 640), side=12, step=(3, 2))
-    tracker = Tracker(demo_export)
+    tracker = Tracker.from_export(demo_export)
     tracker.init(frames[0], (100, 100, 12, 12))
     assert tracker.search_size == 288
     for f in frames[1:]:
@@ -160,9 +161,9 @@ def test_tiny_target_uses_288(demo_export):
 def test_grayscale_frames_are_converted(demo_export):
     gray = moving_square_frames(6, gray=True)
     colour = [cv2.cvtColor(g, cv2.COLOR_GRAY2BGR) for g in gray]
-    a = run(Tracker(demo_export), gray, (100, 100, 30, 30))
-    b = run(Tracker(demo_export), colour, (100, 100, 30, 30))
-    c = run(Tracker(demo_export), [g[:, :, None] for g in gray], (100, 100, 30, 30))
+    a = run(Tracker.from_export(demo_export), gray, (100, 100, 30, 30))
+    b = run(Tracker.from_export(demo_export), colour, (100, 100, 30, 30))
+    c = run(Tracker.from_export(demo_export), [g[:, :, None] for g in gray], (100, 100, 30, 30))
     assert a == b == c
 
 
@@ -172,13 +173,13 @@ def test_16_bit_and_bgra_frames_track_like_their_8_bit_bgr(demo_export, bundled_
     box = first_box(bundled_clip)
     deep = [f.astype(np.uint16) << 8 | 0x7F for f in frames]  # high byte = the 8-bit frame
     alpha = [np.dstack([f, np.full(f.shape[:2], 9, np.uint8)]) for f in frames]
-    want = run(Tracker(demo_export), frames, box)
-    assert run(Tracker(demo_export), deep, box) == want
-    assert run(Tracker(demo_export), alpha, box) == want
+    want = run(Tracker.from_export(demo_export), frames, box)
+    assert run(Tracker.from_export(demo_export), deep, box) == want
+    assert run(Tracker.from_export(demo_export), alpha, box) == want
 
 
 def test_bad_boxes_and_frames(demo_export):
-    tracker = Tracker(demo_export)
+    tracker = Tracker.from_export(demo_export)
     frame = np.zeros((100, 120, 3), np.uint8)
     with pytest.raises(BoxError, match="zero or negative"):
         tracker.init(frame, (10, 10, 0, 5))
@@ -233,7 +234,7 @@ def test_state_and_set_state(demo_export, bundled_clip):
     """set_state continues from another tracker's boxes: both then make the same update; state() is a copy."""
     frames = clip_frames(bundled_clip)[:8]
     box = first_box(bundled_clip)
-    a, b = Tracker(demo_export), Tracker(demo_export)
+    a, b = Tracker.from_export(demo_export), Tracker.from_export(demo_export)
     with pytest.raises(RuntimeError, match="init"):
         b.set_state(a.state())
     a.init(frames[0], box)
