@@ -47,12 +47,12 @@ PAIR_STREAM = 0x7EA1
 # ----------------------------------------------------------------------------- crops
 
 
-def crop_params(cfg: "PairConfig") -> TrackerParams:
+def crop_params(cfg: PairConfig) -> TrackerParams:
     """The tracker constants that the crops of ``cfg`` use (template side and context)."""
     return TrackerParams(template_size=cfg.template_size, context_amount=cfg.context)
 
 
-def search_side(w: float, h: float, cfg: "PairConfig", jitter: float = 1.0) -> int:
+def search_side(w: float, h: float, cfg: PairConfig, jitter: float = 1.0) -> int:
     """The search-crop side for a (w, h) target, with the unrounded side scaled by ``jitter`` before rounding.
 
     ``jitter`` = 1 gives the side ``track_math.search_geometry`` gives the
@@ -123,6 +123,8 @@ class PairConfig:
 
 
 class Pair(NamedTuple):
+    """One training pair and everything known of it: the two crops, the target's box in each, and in its frame."""
+
     template: np.ndarray  # (127, 127, 3) uint8 BGR
     search: np.ndarray  # (256, 256, 3) uint8 BGR
     search_box: np.ndarray  # (4,) x1, y1, x2, y2 in search-crop px
@@ -136,7 +138,8 @@ def pair_rng(seed: int, index: int | Sequence[int] = ()) -> np.random.Generator:
     return np.random.default_rng([PAIR_STREAM, int(seed), *idx])
 
 
-def _scene(rng: np.random.Generator, cfg: PairConfig):
+def _scene(rng: np.random.Generator, cfg: PairConfig) -> tuple[int, int, float, float]:
+    """A pair's frame size and the target's base box (fh, fw, w, h): the target at most 60 % of the frame."""
     fh = int(rng.integers(cfg.frame_height[0], cfg.frame_height[1] + 1))
     fw = int(round(fh * rng.uniform(*cfg.frame_aspect)))
     size = uniform_log(rng, *cfg.target_size)
@@ -146,7 +149,8 @@ def _scene(rng: np.random.Generator, cfg: PairConfig):
     return fh, fw, w * f, h * f
 
 
-def _place_distractor(rng, target: Pose, spread: float) -> tuple[float, float]:
+def _place_distractor(rng: np.random.Generator, target: Pose, spread: float) -> tuple[float, float]:
+    """A distractor's centre near the target: 0.9 to ``spread`` target sizes beyond its half-extent, any direction."""
     size = math.sqrt(target.w * target.h)
     ang = rng.uniform(0, 2 * np.pi)
     d = rng.uniform(0.9, spread) * size + 0.5 * max(target.w, target.h)
