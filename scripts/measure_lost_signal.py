@@ -35,7 +35,7 @@ def track(out: Path, onnx: Path, count: int, first_seed: int, frames: int, threa
     from ettrack.train.synthetic import write_absence_clips
 
     write_absence_clips(out, count, first_seed, frames=frames)
-    tracker = Tracker(onnx, threads=threads)
+    tracker = Tracker.from_export(onnx, threads=threads)
     result = {}
     for seq in load_dataset(out, "lasot"):
         clip = track_clip(tracker, read_image_files(seq.frames), [seq.init_box])
