@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from ettrack.common.util import timing_stats
+from ettrack.common.util import timing_stats, write_atomic
 from ettrack.runtime.data import BUNDLED_CLIP
 
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
@@ -126,44 +126,30 @@ def lockstep_tracking(backends: dict[str, Any], frames: list[np.ndarray], box: S
     end-to-end time per frame). Teacher-forced: a second tracker per backend is
     put back on the fp32 tracker's state before every frame, so its IoU is that
     of one step from the same state (no compounding of earlier differences).
+    Both through the runtime's :func:`~ettrack.runtime.loop.track_lockstep`.
     """
     from ettrack.common.geometry import iou
-    from ettrack.runtime.loop import track_sequence
+    from ettrack.runtime.loop import track_lockstep
     from ettrack.runtime.tracker import Tracker
 
-    free = {k: Tracker(backend=b) for k, b in backends.items()}
-    forced = {k: Tracker(backend=b) for k, b in backends.items() if k != "fp32"}
-    teacher: dict[str, Any] = {}  # the fp32 tracker's state before the frame, copied into the forced ones
-
-    def from_teacher(tracker: Tracker) -> Any:
-        return lambda _index: tracker.set_state(teacher["state"])
-
-    free_runs = {k: track_sequence(t, frames, [box]) for k, t in free.items()}
-    forced_runs = {k: track_sequence(t, frames, [box], before_update=from_teacher(t)) for k, t in forced.items()}
-    for run in (*free_runs.values(), *forced_runs.values()):
-        next(run)  # init on frame 0
-    boxes: dict[str, list] = {k: [] for k in free}
-    forced_boxes: dict[str, list] = {k: [] for k in forced}
-    times: dict[str, list[float]] = {k: [] for k in free}
-    names = list(free)
-    for i in range(len(frames) - 1):
-        teacher["state"] = free["fp32"].state()
-        for k in names[i % len(names):] + names[:i % len(names)]:
-            rec = next(free_runs[k])
-            times[k].append(rec.seconds)
-            boxes[k].append(rec.boxes[0])
-        for k, run in forced_runs.items():
-            forced_boxes[k].append(next(run).boxes[0])
-    ref = np.array(boxes["fp32"])
+    names = list(backends)
+    forced_names = [k for k in names if k != "fp32"]
+    trackers = [Tracker(backend=backends[k]) for k in (*names, *forced_names)]
+    runs = track_lockstep(trackers, frames, [box], teacher=names.index("fp32"),
+                          forced=range(len(names), len(trackers)))
+    free = dict(zip(names, runs[:len(names)], strict=True))
+    forced = dict(zip(forced_names, runs[len(names):], strict=True))
+    ref = free["fp32"].first_target[1:]
+    fp32_med = float(np.median(free["fp32"].seconds[1:]))
     out: dict[str, Any] = {}
-    fp32_med = float(np.median(times["fp32"]))
     for k in names:
-        overlap = iou(np.array(boxes[k]), ref)
+        overlap = iou(free[k].first_target[1:], ref)
+        seconds = free[k].seconds[1:]
         out[k] = {"mean_iou": float(overlap.mean()), "min_iou": float(overlap.min()),
-                  "frames_iou_below_0.5": int((overlap < 0.5).sum()), "frame_ms": timing_stats(times[k]),
-                  "speedup": fp32_med / float(np.median(times[k]))}
+                  "frames_iou_below_0.5": int((overlap < 0.5).sum()), "frame_ms": timing_stats(seconds),
+                  "speedup": fp32_med / float(np.median(seconds))}
         if k in forced:
-            step = iou(np.array(forced_boxes[k]), ref)
+            step = iou(forced[k].first_target[1:], ref)
             out[k]["step_mean_iou"], out[k]["step_min_iou"] = float(step.mean()), float(step.min())
     return out
 
@@ -313,7 +299,7 @@ def quantize_candidates(onnx_dir: Path, manifest: Any, configs: dict[str, Any], 
 def measure_parity(onnx_dir: Path, folders: dict[str, Path], configs: dict[str, Any], held_feeds: list,
                    template_held: list) -> dict[str, dict[str, Any]]:
     """Output differences of every candidate vs fp32 on the held-out crops (and template crops if int8)."""
-    from ettrack.export.int8 import load_variant, output_difference
+    from ettrack.export.int8 import in_network_units, load_variant, output_difference
     from ettrack.runtime.session import GraphPair
 
     ref = GraphPair.load(onnx_dir)
@@ -324,6 +310,7 @@ def measure_parity(onnx_dir: Path, folders: dict[str, Path], configs: dict[str, 
         if configs[name].quantize_template:
             tp = output_difference(ref, cand, template_held, graph="template")
             out[name]["template_features_max_abs"] = tp[f"{ref.specs[0].outputs[0].name}_max_abs"]
+            out[name] = in_network_units(out[name], ref.params.stride)
     return out
 
 
@@ -432,7 +419,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     result["wall_s"] = round(time.perf_counter() - t0, 1)
     print_table(result)
     if args.json:
-        args.json.write_text(json.dumps(result, indent=2) + "\n")
+        write_atomic(args.json, json.dumps(result, indent=2) + "\n")
     return result
 
 

@@ -23,10 +23,11 @@ import numpy as np
 
 from ettrack.common.cpu import RELEVANT_FLAGS, cpu_flags, cpu_model, features_summary, has_native_bf16
 from ettrack.common.errors import InputError
+from ettrack.common.parity import case_figures, summarise
 from ettrack.common.util import timing_stats
 from ettrack.export.recording import RecordingBackend
 from ettrack.runtime.boxes import find_ground_truth, read_ground_truth, read_init_file, validate_box
-from ettrack.runtime.loop import FrameRecord, TrackedClip, track_sequence
+from ettrack.runtime.loop import TrackedClip, track_lockstep, track_sequence
 from ettrack.runtime.sources import open_source
 from ettrack.runtime.tracker import MultiTracker
 
@@ -110,28 +111,15 @@ def load_clip(path: str | Path, init_box: Sequence[float] | None = None, max_fra
     return Clip(path.stem if path.is_file() else path.name, frames, box, gt)
 
 
-def _gathered(records: list[FrameRecord], targets: int) -> TrackedClip:
-    boxes = np.array([r.boxes for r in records], dtype=np.float64).reshape(-1, targets, 4)
-    scores = np.array([r.scores if r.scores is not None else [np.nan] * targets for r in records],
-                      dtype=np.float64).reshape(-1, targets)
-    return TrackedClip(boxes, scores, np.array([r.seconds for r in records]), [r.timing for r in records])
-
-
 def track_interleaved(trackers: Sequence, frames: Sequence[np.ndarray], boxes: Sequence[Sequence[float]],
                       before: Sequence[Hook] | None = None) -> list[TrackedClip]:
-    """Track ``frames`` with every tracker through the runtime's loop, frame by frame in round robin.
+    """Track ``frames`` with every tracker, frame by frame in round robin (the runtime's :func:`track_lockstep`).
 
     Each tracker keeps its own trajectory (no teacher forcing); frame ``i`` is
     tracked by all of them before any tracks frame ``i + 1``, so the per-frame
     times of all trackers come from the same moments of the run.
     """
-    before = before or [None] * len(trackers)
-    loops = [track_sequence(t, frames, boxes) for t in trackers]
-    records: list[list[FrameRecord]] = [[] for _ in trackers]
-    for _, i in round_robin(len(trackers), len(frames)):
-        _run(before[i])
-        records[i].append(next(loops[i]))
-    return [_gathered(r, len(boxes)) for r in records]
+    return track_lockstep(trackers, frames, boxes, before=before)
 
 
 def tracking_figures(run: TrackedClip) -> dict:
@@ -172,20 +160,38 @@ def multi_target_throughput(make_trackers: Sequence[Callable[[], MultiTracker]],
     return out
 
 
-def parity(backend, reference, crops: RecordingBackend, limit: int = 12) -> dict[str, float]:
-    """Max abs difference of features, cls and reg against ``reference`` on recorded real crops."""
-    out = {"template_features_max_abs": 0.0, "cls_max_abs": 0.0, "reg_max_abs": 0.0}
-    for z in (t[None] for t in crops.templates[:limit]):
-        out["template_features_max_abs"] = max(
-            out["template_features_max_abs"],
-            float(np.abs(backend.template_features(z) - reference.template_features(z)).max()))
+OUTPUTS = ("template_features", "cls", "reg")
+
+
+def output_maxima(cases: Sequence[dict]) -> dict[str, float]:
+    """The largest ``<output>_max_abs`` of each output over ``cases`` (reg in search px, as the cases give it)."""
+    return {f"{n}_max_abs": max((c[f"{n}_max_abs"] for c in cases if f"{n}_max_abs" in c), default=0.0)
+            for n in OUTPUTS}
+
+
+def parity(backend, reference, crops: RecordingBackend, limit: int = 12) -> dict:
+    """``backend`` against ``reference`` on up to ``limit`` recorded real template and search crops each.
+
+    The comparison is the project's one (:mod:`ettrack.common.parity`):
+    ``max_abs`` is the worst figure in the network's units (template
+    features, cls logits, reg / stride), what ``FP32_BOUND`` bounds; beside
+    it the worst of each output (``reg_max_abs`` in search-crop pixels, as the
+    report shows it). Both sides get the same template features on a search
+    crop (the ones the tracker fed), so each figure is that graph's own.
+    """
+    cases = []
+    templates = crops.templates[:limit]
+    for i, z in enumerate(t[None] for t in templates):
+        cases.append(case_figures({"template_features": reference.template_features(z)},
+                                  {"template_features": backend.template_features(z)}, crop="template", index=i))
     step = max(1, len(crops.searches) // limit)
-    for feats, x in ((f[None], c[None]) for f, c in crops.searches[::step][:limit]):
-        c, r = backend.search_maps(feats, x)
-        rc, rr = reference.search_maps(feats, x)
-        out["cls_max_abs"] = max(out["cls_max_abs"], float(np.abs(c - rc).max()))
-        out["reg_max_abs"] = max(out["reg_max_abs"], float(np.abs(r - rr).max()))
-    return out
+    for i, (feats, x) in enumerate((f[None], c[None]) for f, c in crops.searches[::step][:limit]):
+        (rc, rr), (c, r) = reference.search_maps(feats, x), backend.search_maps(feats, x)
+        cases.append(case_figures({"cls": rc, "reg": rr}, {"cls": c, "reg": r}, search_size=int(x.shape[1]),
+                                  index=i * step))
+    summary = summarise(cases, reference.params.stride)
+    return {"max_abs": summary["max_abs"], "units": summary["units"], **output_maxima(cases),
+            "template_crops": len(templates), "search_crops": len(cases) - len(templates)}
 
 
 def rss_mb() -> float:

@@ -38,7 +38,8 @@ import numpy as np
 from ettrack.common.cpu import features_summary, has_native_bf16
 from ettrack.common.errors import EttrackError
 from ettrack.common.geometry import iou
-from ettrack.common.util import timing_stats
+from ettrack.common.parity import units, worst
+from ettrack.common.util import timing_stats, write_atomic
 from ettrack.export.recording import RecordingBackend
 from ettrack.runtime.loop import track_clip
 from ettrack.runtime.openvino_backend import BackendUnavailableError, OpenVINOBackend, compare_backends
@@ -230,12 +231,10 @@ def _run(args: argparse.Namespace) -> int:
         result["latency"][str(t)] = latency(backends, z, x, args.repeats)
         if t == threads[0]:
             for n, b in backends.items():
-                worst: dict[str, float] = {"template_features_max_abs": 0.0, "cls_max_abs": 0.0, "reg_max_abs": 0.0}
-                for rec in recs.values():
-                    templates, searches = parity_crops(rec)
-                    for case in compare_backends(backends["onnxruntime fp32"], b, templates, searches, 16)["cases"]:
-                        worst = {k: max(v, case[k]) for k, v in worst.items()}
-                result["parity"][n] = worst
+                cases = [case for rec in recs.values() for case in compare_backends(
+                    backends["onnxruntime fp32"], b, *parity_crops(rec), manifest.stride)["cases"]]
+                result["parity"][n] = {**M.output_maxima(cases), "max_abs": worst(cases, manifest.stride),
+                                       "units": units(manifest.stride)}
         del backends
     for c in clips:
         print(f"tracking {c.name} ({len(c.frames)} frames) ...", file=sys.stderr)
@@ -248,7 +247,7 @@ def _run(args: argparse.Namespace) -> int:
     text = markdown(result)
     print(text)
     if args.json:
-        args.json.write_text(json.dumps({**result, "markdown": text}, indent=1))
+        write_atomic(args.json, json.dumps({**result, "markdown": text}, indent=1))
     return 0
 
 

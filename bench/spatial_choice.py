@@ -15,21 +15,16 @@ from pathlib import Path
 
 import numpy as np
 
+from ettrack.common.util import write_atomic
+
 
 def main() -> None:
     import onnxruntime as ort
     import torch
     from torch.export import Dim
 
-    from ettrack.export.exporter import (
-        CLS_OUT,
-        OPSET,
-        REG_OUT,
-        SEARCH_FEATURES_IN,
-        SEARCH_IN,
-        export_search,
-        quiet_torch_export,
-    )
+    from ettrack.export.exporter import OPSET, export_search, quiet_torch_export
+    from ettrack.export.graphs import CLS_OUT, REG_OUT, SEARCH_FEATURES_IN, SEARCH_IN
     from ettrack.export.rewrite import SearchGraph
     from ettrack.model import load_model
     from ettrack.runtime.session import SessionConfig
@@ -73,7 +68,7 @@ def main() -> None:
     result["threads"] = args.threads
     print(json.dumps(result, indent=2))
     if args.json:
-        args.json.write_text(json.dumps(result, indent=2) + "\n")
+        write_atomic(args.json, json.dumps(result, indent=2) + "\n")
 
 
 if __name__ == "__main__":

@@ -6,6 +6,9 @@ What they need beyond the loop comes in as arguments: the frames (files,
 a video, frames in memory), a hook run before each update (teacher forcing:
 copy a reference tracker's state into this one) and the records it yields
 (write them as they come, or gather them with :func:`track_clip`).
+Several trackers compared on one clip (the bench's rows, int8 against
+fp32, the int8 study) step through it together with :func:`track_lockstep`,
+the one place teacher forcing is written.
 Live streams come through here too: ``LiveStream.frames()`` is just another
 iterable of frames, and the stream's ``last`` frame says which stream frame
 each record is of and when it was captured.
@@ -13,8 +16,9 @@ each record is of and when it was captured.
 
 from __future__ import annotations
 
+import itertools
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Collection, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,7 +30,8 @@ from ettrack.common.geometry import Box
 
 from .status import TRACKING
 
-__all__ = ["FrameRecord", "TrackedClip", "read_image_files", "track_sequence", "track_clip"]
+__all__ = ["FrameRecord", "TrackedClip", "gather", "lockstep", "read_image_files", "track_clip", "track_lockstep",
+           "track_sequence"]
 
 
 @dataclass(frozen=True)
@@ -132,15 +137,92 @@ class TrackedClip:
         return (len(self.seconds) - 1) / total if total > 0 else float("nan")
 
 
-def track_clip(tracker, frames: Iterable[np.ndarray], boxes: Sequence[Sequence[float]], **kwargs) -> TrackedClip:
-    """:func:`track_sequence` gathered into arrays (for callers that need the whole clip's result)."""
+def gather(records: Iterable[FrameRecord], targets: int) -> TrackedClip:
+    """Records of one tracker (``targets`` boxes each) gathered into a :class:`TrackedClip`."""
     b, s, t, timings, statuses = [], [], [], [], []
-    for rec in track_sequence(tracker, frames, boxes, **kwargs):
+    for rec in records:
         b.append(rec.boxes)
         s.append(rec.scores if rec.scores is not None else [float("nan")] * len(rec.boxes))
         t.append(rec.seconds)
         timings.append(rec.timing)
         statuses.append(rec.statuses)
-    k = len(boxes)
-    return TrackedClip(np.array(b, dtype=np.float64).reshape(-1, k, 4), np.array(s, dtype=np.float64).reshape(-1, k),
-                       np.array(t, dtype=np.float64), timings, statuses)
+    return TrackedClip(np.array(b, dtype=np.float64).reshape(-1, targets, 4),
+                       np.array(s, dtype=np.float64).reshape(-1, targets), np.array(t, dtype=np.float64),
+                       timings, statuses)
+
+
+def track_clip(tracker, frames: Iterable[np.ndarray], boxes: Sequence[Sequence[float]], **kwargs) -> TrackedClip:
+    """:func:`track_sequence` gathered into arrays (for callers that need the whole clip's result)."""
+    return gather(track_sequence(tracker, frames, boxes, **kwargs), len(boxes))
+
+
+def lockstep(
+    trackers: Sequence,
+    frames: Iterable[np.ndarray],
+    boxes: Sequence[Sequence[float]],
+    *,
+    teacher: int | None = None,
+    forced: Collection[int] = (),
+    before: Sequence[Callable[[], None] | None] | None = None,
+    max_frames: int | None = None,
+) -> Iterator[list[FrameRecord]]:
+    """Every tracker through the same clip in lockstep, each through :func:`track_sequence`; one list per frame.
+
+    Frame ``i`` is tracked by every tracker before any tracks frame ``i + 1``
+    (the frames are read once, so a video source works too). The trackers
+    that are not ``forced`` go first, in rotating order (starting at tracker
+    ``i % n``), so the per-frame times of all come from the same moments of the
+    run and a slow spell or a neighbour's after-effects land on all alike;
+    then the ``forced`` ones in the order given. ``before[k]`` runs (untimed)
+    before each step of tracker ``k`` (e.g. PyTorch's process-wide thread count).
+
+    Teacher forcing: the trackers listed in ``forced`` are put back on the
+    state of tracker ``teacher`` (its state before it took frame ``i``) before
+    their update of frame ``i``, through ``track_sequence``'s ``before_update``
+    hook, so each of their boxes is one update from the teacher's state and
+    differences do not compound. Each list holds the frame's records in the
+    order of ``trackers``.
+    """
+    n = len(trackers)
+    forced = list(dict.fromkeys(forced))
+    if forced and (teacher is None or not 0 <= teacher < n or teacher in forced):
+        raise ValueError(f"teacher forcing needs a teacher (one of the {n} trackers, not forced), got {teacher}")
+    if any(not 0 <= k < n for k in forced):
+        raise ValueError(f"forced trackers {forced} are not all among the {n} trackers")
+    hooks = list(before) if before is not None else [None] * n
+    if len(hooks) != n:
+        raise ValueError(f"{len(hooks)} before-hooks for {n} trackers")
+    free = [k for k in range(n) if k not in set(forced)]
+    taught: dict[str, object] = {}  # the teacher's state before the current frame
+
+    def from_teacher(tracker) -> Callable[[int], None]:
+        return lambda _index: tracker.set_state(taught["state"])
+
+    if max_frames is not None:
+        frames = itertools.islice(frames, max_frames)
+    streams = itertools.tee(frames, n)  # lockstep: the buffer holds at most one frame
+    loops = [track_sequence(t, stream, boxes, before_update=from_teacher(t) if k in forced else None)
+             for k, (t, stream) in enumerate(zip(trackers, streams, strict=True))]
+    for index in itertools.count():
+        if forced and index > 0:
+            taught["state"] = trackers[teacher].state()
+        order = [free[(index + j) % len(free)] for j in range(len(free))] + forced
+        records: list[FrameRecord | None] = [None] * n
+        for k in order:
+            if hooks[k] is not None:
+                hooks[k]()
+            rec = next(loops[k], None)
+            if rec is None:  # the frames are used up (every loop reads the same ones)
+                return
+            records[k] = rec
+        yield records  # type: ignore[misc]
+
+
+def track_lockstep(trackers: Sequence, frames: Iterable[np.ndarray], boxes: Sequence[Sequence[float]],
+                   **kwargs) -> list[TrackedClip]:
+    """:func:`lockstep` gathered: one :class:`TrackedClip` per tracker, in the order of ``trackers``."""
+    per_tracker: list[list[FrameRecord]] = [[] for _ in trackers]
+    for records in lockstep(trackers, frames, boxes, **kwargs):
+        for k, rec in enumerate(records):
+            per_tracker[k].append(rec)
+    return [gather(r, len(boxes)) for r in per_tracker]

@@ -25,7 +25,7 @@ from .calibration import (
     search_feeds,
     template_feeds,
 )
-from .checks import compare_trackers, output_difference, tracking_agreement
+from .checks import compare_trackers, in_network_units, output_difference, tracking_agreement
 from .pipeline import add_int8_variant
 from .quantization import (
     ALL_QUANTIZABLE,
@@ -54,7 +54,7 @@ __all__ = [
     "ALL_QUANTIZABLE", "DEFAULT_CONFIG", "INT8", "METHODS", "NODE_GROUPS", "SEARCH_INT8_FILE", "TEMPLATE_INT8_FILE",
     "CalibrationError", "CalibrationSet", "CalibrationSource", "FeedReader", "QuantConfig", "QuantizationError",
     "add_int8_variant", "calibrate", "collect_calibration", "compare_trackers", "default_calibration_sources",
-    "install_variant", "load_variant", "node_groups", "output_difference", "prepare_graph", "preprocess",
+    "in_network_units", "install_variant", "load_variant", "node_groups", "output_difference", "prepare_graph", "preprocess",
     "quantize_graph", "search_feeds", "smooth_matmul_inputs", "stage_variant", "template_feeds",
     "tracking_agreement", "variant_entry",
 ]

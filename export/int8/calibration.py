@@ -26,7 +26,7 @@ from ettrack.runtime.session import Backend, GraphPair, SessionConfig
 from ettrack.runtime.sources import IMAGE_EXTENSIONS, FrameSource, open_source
 from ettrack.runtime.tracker import Tracker
 
-from ..exporter import ExportError
+from ..graphs import ExportError
 from ..recording import RecordingBackend
 
 __all__ = [

@@ -2,25 +2,33 @@
 
 Both sides are the runtime's :class:`~ettrack.runtime.session.GraphPair` (the
 candidate loaded from a staged variant, see :mod:`.variant`), so what is
-measured is what ``ettrack-track --precision int8`` will run.
+measured is what ``ettrack-track --precision int8`` will run. Differences are
+the project's one comparison (:mod:`ettrack.common.parity`, ``max_abs`` in the
+network's units beside each output's figure), tracker agreement the runtime's
+lockstep loop (:func:`ettrack.runtime.loop.track_lockstep`).
 """
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
 
+from ettrack.common import parity
 from ettrack.common.geometry import iou
-from ettrack.runtime.loop import track_sequence
+from ettrack.runtime.loop import track_lockstep
 from ettrack.runtime.session import Backend, GraphPair
 from ettrack.runtime.tracker import Tracker
 
 from .calibration import CalibrationSource
 
-__all__ = ["compare_trackers", "output_difference", "tracking_agreement"]
+__all__ = ["compare_trackers", "in_network_units", "output_difference", "tracking_agreement"]
+
+
+def in_network_units(figures: dict[str, Any], stride: float) -> dict[str, Any]:
+    """``figures`` with ``max_abs`` (the worst of its ``*_max_abs``, reg / stride) and ``units`` set, as fp32's."""
+    return {**figures, "max_abs": parity.worst([figures], stride), "units": parity.units(stride)}
 
 
 def output_difference(
@@ -29,7 +37,8 @@ def output_difference(
     """Max and mean abs difference of every output of ``candidate``'s ``graph`` vs ``reference``'s over ``feeds``.
 
     ``graph`` is ``"search"`` or ``"template"``; ``<output>_fp32_max_abs_value``
-    gives the scale the differences are to be read against.
+    gives the scale the differences are to be read against; ``max_abs`` the
+    worst in the network's units (:func:`in_network_units`).
     """
     ref_session, cand_session = getattr(reference, graph), getattr(candidate, graph)
     names = [o.name for o in ref_session.get_outputs()]
@@ -43,17 +52,16 @@ def output_difference(
         got = cand_session.run(names, f)
         for name, r, g in zip(names, ref, got, strict=True):
             finite = finite and bool(np.isfinite(g).all())
-            d = np.abs(g.astype(np.float64) - r)
-            worst[name] = max(worst[name], float(d.max()))
-            total[name] += float(d.sum())
+            worst[name] = max(worst[name], parity.max_abs(r, g))
+            total[name] += float(np.abs(g.astype(np.float64) - r).sum())
             scale[name] = max(scale[name], float(np.abs(r).max()))
-            count[name] += d.size
+            count[name] += r.size
     out: dict[str, Any] = {"count": len(feeds), "finite": finite}
     for name in names:
         out[f"{name}_max_abs"] = worst[name]
         out[f"{name}_mean_abs"] = total[name] / max(count[name], 1)
         out[f"{name}_fp32_max_abs_value"] = scale[name]
-    return out
+    return in_network_units(out, reference.params.stride)
 
 
 def compare_trackers(
@@ -67,27 +75,12 @@ def compare_trackers(
     can send it elsewhere). ``step``: a second candidate tracker is put back on
     the reference tracker's state before every frame (teacher forcing), so
     each figure is the agreement of one update from the same state. The three
-    trackers step through the frames in lockstep.
+    trackers step through the frames in lockstep (:func:`track_lockstep`).
     """
-    ref, free, step = Tracker(backend=reference), Tracker(backend=candidate), Tracker(backend=candidate)
-    ref_frames, free_frames, step_frames = itertools.tee(frames, 3)
-    # ``step`` is advanced first: it copies the reference's state before the reference takes the frame
-    runs = zip(
-        track_sequence(step, step_frames, [box], max_frames=max_frames,
-                       before_update=lambda _i: step.set_state(ref.state())),
-        track_sequence(ref, ref_frames, [box], max_frames=max_frames),
-        track_sequence(free, free_frames, [box], max_frames=max_frames),
-        strict=True,
-    )
-    free_iou: list[float] = []
-    step_iou: list[float] = []
-    for step_rec, ref_rec, free_rec in runs:
-        if ref_rec.index == 0:
-            continue
-        want = np.array(ref_rec.boxes)
-        free_iou.append(float(iou(np.array(free_rec.boxes), want)[0]))
-        step_iou.append(float(iou(np.array(step_rec.boxes), want)[0]))
-    return {"free": np.array(free_iou), "step": np.array(step_iou)}
+    trackers = [Tracker(backend=reference), Tracker(backend=candidate), Tracker(backend=candidate)]
+    ref, free, step = track_lockstep(trackers, frames, [box], teacher=0, forced=[2], max_frames=max_frames)
+    want = ref.first_target[1:]
+    return {"free": iou(free.first_target[1:], want), "step": iou(step.first_target[1:], want)}
 
 
 def tracking_agreement(reference: Backend, candidate: Backend, sources: Sequence[CalibrationSource]) -> dict[str, Any]:

@@ -21,7 +21,7 @@ from ettrack.runtime.session import GraphPair, SessionConfig
 
 from ..progress import Progress, progress_step, stderr_progress
 from .calibration import CalibrationError, CalibrationSource, collect_calibration, search_feeds, template_feeds
-from .checks import output_difference, tracking_agreement
+from .checks import in_network_units, output_difference, tracking_agreement
 from .quantization import DEFAULT_CONFIG, QuantConfig, QuantizationError, quantize_graph
 from .variant import SEARCH_INT8_FILE, TEMPLATE_INT8_FILE, install_variant, load_variant, stage_variant, variant_entry
 
@@ -108,6 +108,7 @@ def add_int8_variant(
             if config.quantize_template:
                 tp = output_difference(fp32, int8, template_feeds(data, t_name), graph="template")
                 parity["template_features_max_abs"] = tp[f"{t_spec.outputs[0].name}_max_abs"]
+                parity = in_network_units(parity, manifest.stride)
             if not parity["finite"]:
                 raise QuantizationError("the int8 search graph gives non-finite outputs on real crops")
             tracking = {"note": TRACKING_NOTE, **tracking_agreement(fp32, int8, sources)} if check_tracking else None

@@ -24,7 +24,7 @@ from onnxruntime.quantization.shape_inference import quant_pre_process
 
 from ettrack.runtime.session import SessionConfig
 
-from ..exporter import ExportError, stamp_graph
+from ..graphs import ExportError, stamp_graph
 from .calibration import CalibrationError, FeedReader, chunks_by_shape
 from .selection import NODE_GROUPS, node_groups
 

@@ -18,10 +18,11 @@ from typing import Any
 
 import onnxruntime as ort
 
+from ettrack.common.util import write_atomic
 from ettrack.runtime.manifest import MANIFEST_NAME
 from ettrack.runtime.session import GraphPair, SessionConfig
 
-from ..exporter import graph_spec
+from ..graphs import graph_spec
 from .calibration import CalibrationSet
 from .quantization import QuantConfig
 from .selection import NODE_GROUPS
@@ -66,12 +67,6 @@ def variant_entry(
     }
 
 
-def _write_text_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def _json_text(obj: Any) -> str:
     return json.dumps(obj, indent=2) + "\n"
 
@@ -101,7 +96,7 @@ def stage_variant(onnx_dir: str | os.PathLike, folder: str | os.PathLike, entry:
     entry["template"] = graph_spec(folder / (TEMPLATE_INT8_FILE if int8_template else raw["graphs"]["template"]["file"]))
     entry["search"] = graph_spec(folder / SEARCH_INT8_FILE)
     raw.setdefault("variants", {})[INT8] = entry
-    _write_text_atomic(folder / MANIFEST_NAME, _json_text(raw))
+    write_atomic(folder / MANIFEST_NAME, _json_text(raw))
     return entry
 
 
@@ -133,7 +128,7 @@ def install_variant(onnx_dir: str | os.PathLike, staged: str | os.PathLike, entr
                 _link_or_copy(final, previous)
             os.replace(staged / name, final)
             moved.append((final, previous))
-        _write_text_atomic(manifest_path, _json_text(raw))
+        write_atomic(manifest_path, _json_text(raw))
         load_variant(onnx_dir)
     except BaseException:
         for final, previous in reversed(moved):
@@ -141,5 +136,5 @@ def install_variant(onnx_dir: str | os.PathLike, staged: str | os.PathLike, entr
                 os.replace(previous, final)
             else:
                 final.unlink(missing_ok=True)
-        _write_text_atomic(manifest_path, before)
+        write_atomic(manifest_path, before)
         raise
