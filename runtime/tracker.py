@@ -105,6 +105,9 @@ def _constructor_args(cls_name: str, first: object, args: tuple, kwargs: dict, c
     export as 0.2 did (:func:`~.session.load_backend`, ``verify`` on) after a
     DeprecationWarning that names the new call.
     """
+    if first is None and not args and kwargs.get("backend") is None and kwargs.get("onnx_dir") is None:
+        raise TypeError(f"{cls_name}() needs a backend: {cls_name}.from_export(onnx_dir, ...) opens an "
+                        f"ettrack-export folder, {cls_name}(backend) takes one already loaded")
     loaded = kwargs.get("backend") if first is None else first
     if not args and set(kwargs) <= {"backend"} and not (first is not None and kwargs) and _is_backend(loaded):
         return loaded, color, status
