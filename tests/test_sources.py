@@ -15,6 +15,8 @@ from ettrack.runtime.sources import (
     VideoSource,
     natural_key,
     open_source,
+    read_capture,
+    read_image,
     to_bgr,
 )
 
@@ -206,6 +208,29 @@ def test_close_stops_iteration(tmp_path: Path) -> None:
     src.close()  # idempotent
     assert list(it) == []
     assert src.stopped_early is None
+
+
+def test_read_capture_is_the_one_read_check(tmp_path: Path) -> None:
+    """Frames until the end, then None (never an empty array): what videos, cameras and live streams read through."""
+    path = tmp_path / "r.avi"
+    _write_video(path, 3, "MJPG")
+    cap = cv2.VideoCapture(str(path))
+    try:
+        got = [read_capture(cap) for _ in range(5)]
+    finally:
+        cap.release()
+    assert [g is None for g in got] == [False, False, False, True, True]
+    assert all(g.shape == (H, W, 3) for g in got[:3])
+    assert read_capture(cap) is None  # a released capture reads nothing
+
+
+def test_read_image_decodes_or_gives_none(tmp_path: Path) -> None:
+    _write_images(tmp_path, ["ok.png"])
+    (tmp_path / "bad.png").write_bytes(b"not a png")
+    (tmp_path / "empty.png").write_bytes(b"")
+    assert read_image(tmp_path / "ok.png").shape == (H, W, 3)
+    for name in ("bad.png", "empty.png", "missing.png"):
+        assert read_image(tmp_path / name) is None, name
 
 
 # --- paths and cameras -------------------------------------------------------
