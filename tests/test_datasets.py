@@ -544,3 +544,35 @@ def test_symlinked_sequence_keeps_its_link_name(tmp_path):
     (tmp_path / "ds").mkdir()
     (tmp_path / "ds" / "Alias").symlink_to(real, target_is_directory=True)
     assert [s.name for s in load_dataset(tmp_path / "ds", "otb").sequences] == ["Alias"]
+
+
+# -- the registry: one module per benchmark family -------------------------------------------------
+
+
+def test_registry_one_module_per_family() -> None:
+    """Each format is its own module of ettrack.eval.datasets, registered under its name with its layout; the
+    names other code imports stay importable from the package."""
+    import importlib
+
+    import ettrack.eval.datasets as datasets
+
+    assert FORMATS == ("otb", "uav", "nfs", "lasot", "got10k", "trackingnet", "vot", "folder")
+    for name in FORMATS:
+        module = importlib.import_module(f"ettrack.eval.datasets.{name}")
+        fmt = datasets.REGISTRY[name]
+        assert (fmt.name, fmt.layout, fmt.discover) == (module.FORMAT, module.LAYOUT, module.discover)
+        assert datasets.LAYOUTS[name] == module.LAYOUT
+    for public in ("Sequence", "LoadFailure", "DatasetLoad", "load_dataset", "read_ground_truth", "OTB_FRAME_RANGES",
+                   "UAV123_SPLITS", "NFS_LENGTH_FIXES", "FORMATS", "LAYOUTS"):
+        assert public in datasets.__all__ and hasattr(datasets, public), public
+    assert datasets.read_ground_truth is read_ground_truth  # the one reader, re-exported
+    assert len(datasets.UAV123_SPLITS) == 51 and len(datasets.OTB_FRAME_RANGES) == 9
+
+
+def test_aliases_resolve_through_the_registry(tmp_path: Path) -> None:
+    root = tmp_path / "got"
+    frames(root / "a", 3, digits=8)
+    (root / "a" / "groundtruth.txt").write_text("1,2,3,4\n")
+    for alias in ("got-10k", "GOT10K"):
+        load = load_dataset(root, alias)
+        assert load.fmt == "got10k" and load.names == ["a"]
