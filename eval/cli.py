@@ -5,16 +5,21 @@
     ettrack-eval --onnx OUT ... --peer nanotrack=PEERS_DIR --peer vittrack=PEERS_DIR
     ettrack-eval --onnx OUT ... --ray auto        # one Ray task per sequence over a cluster (ettrack[ray])
 
+docs/eval.md has the formats, metrics and report; docs/cluster.md the cluster.
+
 ``--peer`` also tracks the dataset with OpenCV's NanoTrack / VitTrack
 (:mod:`.peers`) into ``RESULTS/<kind>/`` and reports them beside ours.
 
 Results go to ``RESULTS/<--name>/`` in the toolkit's layout; the report
-(summary.md/json, per_sequence.md/json, success/precision plots) to ``RESULTS/``.
+(summary.md/json, per_sequence.md/json, success/precision plots) to ``RESULTS/``,
+for every tracker with results there (those tracked now, earlier runs', the
+peers') and the ``--compare`` folders.
 Where the dataset marks absent frames (LaSOT full_occlusion/out_of_view,
 GOT-10k absence, the generated absence clips), the report adds how well the
 ``lost`` status predicts them (``--lost-below/--track-above/--status-frames``).
 ``--ray`` tracks each sequence as a Ray task (:mod:`.ray_runner`): the same
-result files and report as a local run, plus per-node counts in summary.json.
+result files and report as a local run, plus per-node counts in summary.json
+(kept across resumed runs: merged per sequence).
 Exit codes: 0 all sequences evaluated; 2 bad input (also: Ray not installed,
 no cluster at the address); 3 some sequences failed (named in the report; the
 others were evaluated); 4 the Ray cluster was lost mid-run (the sequences
@@ -23,6 +28,7 @@ finished before are written: rerun to resume).
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from contextlib import ExitStack
@@ -35,7 +41,15 @@ from tqdm import tqdm
 
 from ettrack.common.errors import EttrackError, InputError
 from ettrack.common.params import StatusParams
-from ettrack.runtime.session import BACKENDS, PRECISIONS, load_backend
+from ettrack.runtime.cli_options import (
+    backend_options,
+    progress_option,
+    status_options,
+    status_params,
+    verify_option,
+    version_option,
+)
+from ettrack.runtime.session import load_backend
 from ettrack.runtime.status import status_sequence
 
 from .datasets import FORMATS, load_dataset
@@ -117,11 +131,7 @@ def _parse_compare(values: tuple[str, ...], style: str) -> dict[str, ResultLayou
 @click.option("--sequences", help="Comma-separated sequence names (default: all).")
 @click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True, help="Tracking processes.")
 @click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True, help="Inference threads per process.")
-@click.option("--backend", type=click.Choice(BACKENDS), default="onnxruntime", show_default=True,
-              help="Runtime of our graphs: onnxruntime (the reference) or openvino (pip install 'ettrack[openvino]').")
-@click.option("--precision", type=click.Choice(PRECISIONS), default="fp32", show_default=True,
-              help="Precision of ours: fp32, int8 (needs an export made with ettrack-export --int8) or bf16 "
-                   "(--backend openvino, CPUs with native bf16).")
+@backend_options
 @click.option("--force", is_flag=True, help="Re-track sequences that already have results.")
 @click.option("--results-only", is_flag=True, help="Only evaluate existing results.")
 @click.option("--compare", multiple=True, metavar="NAME=DIR", help="Another tracker's result folder to evaluate beside ours.")
@@ -131,15 +141,13 @@ def _parse_compare(values: tuple[str, ...], style: str) -> dict[str, ResultLayou
               help="Track on a Ray cluster, one task per sequence taking --threads CPUs: HOST:PORT of a head, "
                    "'auto' (the cluster this machine belongs to), 'local', or no value: Ray's default (RAY_ADDRESS, "
                    "else the cluster started here, else a local Ray for this run). Needs pip install 'ettrack[ray]'.")
-@click.option("--no-progress", is_flag=True)
-@click.option("--lost-below", type=click.FloatRange(0, 1), default=StatusParams.lost_below, show_default=True,
-              help="Lost-target status scored against absence: 'lost' after --status-frames scores below this.")
-@click.option("--track-above", type=click.FloatRange(0, 1), default=StatusParams.track_above, show_default=True,
-              help="... and 'tracking' again after --status-frames scores at or above this.")
-@click.option("--status-frames", type=click.IntRange(min=1), default=StatusParams.frames, show_default=True,
-              help="Run length that changes the status.")
+@progress_option
+@status_options
+@verify_option
+@version_option("ettrack-eval")
 def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, threads, backend, precision, force,
-         results_only, compare, peers, ray_address, no_progress, lost_below, track_above, status_frames) -> None:
+         results_only, compare, peers, ray_address, no_progress, lost_below, track_above, status_frames,
+         no_verify) -> None:
     """Run ettrack over a benchmark dataset and report success/precision (or AO/SR) with plots."""
     fmt = fmt.lower()
     runner = None
@@ -149,7 +157,7 @@ def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, thre
                              "sequences run at once (each task takes --threads CPUs)")
         style = "got10k" if fmt == "got10k" else "pysot"
         try:
-            status = StatusParams(lost_below, track_above, status_frames)
+            status = status_params(lost_below, track_above, status_frames)
         except ValueError as e:
             raise InputError(str(e)) from None
         others = _parse_compare(compare, style)
@@ -168,13 +176,17 @@ def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, thre
             click.echo(f"ettrack-eval: warning: sequence {f.name}: {f.reason}", err=True)
         ours = ResultLayout(results_dir, name, style)
         peer_layouts = {p.kind: ResultLayout(results_dir, p.kind, style) for p in peer_specs}
-        if results_only:  # whatever results of ours and of the peers are there
-            layouts = {t: lay for t, lay in {name: ours, **peer_layouts}.items() if (results_dir / t).is_dir()}
-        else:
-            layouts = {**({name: ours} if onnx_dir is not None else {}), **peer_layouts}
-        layouts.update(others)
+        tracked = {} if results_only else {**({name: ours} if onnx_dir is not None else {}), **peer_layouts}
+        # The report covers every tracker with results in RESULTS/ for these sequences (an earlier run's, another
+        # --name, the peers), not only those tracked now: rewriting it never drops a tracker whose results stay.
+        # First this run's trackers (--results-only: --name and the --peer kinds, where they have results).
+        stored = stored_trackers(results_dir, style, load.sequences, exclude=set(others))
+        first = tracked or {t: stored[t] for t in (name, *peer_layouts) if t in stored}
+        layouts = {**first, **{t: lay for t, lay in stored.items() if t not in first}, **others}
         if not layouts:
-            raise InputError(f"nothing to evaluate: no results in {results_dir / name} and no --compare")
+            raise InputError(f"nothing to evaluate: no results in {results_dir} for these sequences and no --compare")
+        earlier_cluster = read_cluster_record(results_dir)
+        locally_tracked: set[str] = set()  # "tracker/sequence" tracked here without Ray (the cluster record drops them)
         with ExitStack() as stack:
             if not results_only and ray_address is not None:
                 from .ray_runner import RayRunner  # Ray is imported only here
@@ -185,26 +197,30 @@ def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, thre
                 # Fail fast (a missing variant or extra, bf16 on a CPU without it), and check a backend/precision new
                 # to this export once, here, before any worker loads it. On a cluster each worker checks again:
                 # the record is per CPU, and the nodes' CPUs need not be this one.
-                load_backend(onnx_dir, backend, precision, threads=threads,
+                load_backend(onnx_dir, backend, precision, threads=threads, verify=not no_verify,
                              notify=lambda m: click.echo(f"ettrack-eval: {m}", err=True))
-                factory = EttrackFactory(str(onnx_dir), threads, precision, backend, verify=runner is not None)
+                factory = EttrackFactory(str(onnx_dir), threads, precision, backend,
+                                         verify=runner is not None and not no_verify)
                 failures += track_all(factory, name, load.sequences, ours, workers, force, mode, not no_progress,
-                                      runner)
+                                      runner, locally_tracked)
             for spec in [] if results_only else peer_specs:
                 failures += track_all(PeerFactory(spec), spec.kind, load.sequences, peer_layouts[spec.kind], workers,
-                                      force, mode, not no_progress, runner)
+                                      force, mode, not no_progress, runner, locally_tracked)
         scored = []
         for tname, layout in layouts.items():
             ts, fails = score_tracker(tname, layout, load.sequences, mode, frozenset(n for n, _ in failures), status)
             scored.append(ts)
             failures += fails
         tags = {s.name: list(s.tags) for s in load.sequences}
-        cluster = runner.node_summary() if runner is not None else None
-        if cluster is not None:
-            from .ray_runner import describe_nodes
+        current = runner.node_summary() if runner is not None else None
+        cluster = None
+        if current is not None or earlier_cluster is not None:
+            from .ray_runner import describe_nodes, merge_cluster_record
 
-            for line in describe_nodes(cluster):
-                click.echo(line, err=True)
+            if current is not None:
+                for line in describe_nodes(current):
+                    click.echo(line, err=True)
+            cluster = merge_cluster_record(earlier_cluster, current, retracked=locally_tracked)
         write_report(results_dir, dataset_dir.name, scored, failures, tags, cluster=cluster)
     except EttrackError as e:
         click.echo(f"ettrack-eval: error: {e}", err=True)
@@ -217,11 +233,12 @@ def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, thre
 
 
 def track_all(factory, tracker_name: str, sequences, layout: ResultLayout, workers: int, force: bool, mode: str,
-              progress: bool, runner=None) -> list[tuple[str, str]]:
+              progress: bool, runner=None, tracked_here: set[str] | None = None) -> list[tuple[str, str]]:
     """Track every sequence with ``factory()``'s tracker (resuming), one bar over sequences with the running AUC.
 
     With a :class:`~.ray_runner.RayRunner` the sequences are Ray tasks and the bar adds the cluster's
-    frames per second and the time left from the frames left."""
+    frames per second and the time left from the frames left. Without one, ``tracked_here`` collects the
+    ``tracker/sequence`` names written by this run."""
     by_name = {s.name: s for s in sequences}
     failures, aucs = [], []
     skipped = 0
@@ -236,6 +253,8 @@ def track_all(factory, tracker_name: str, sequences, layout: ResultLayout, worke
                 failures.append((f"{tracker_name}/{run.name}", run.error))
                 click.echo(f"ettrack-eval: warning: sequence {run.name}: {run.error}", err=True)
             else:
+                if runner is None and not run.skipped and tracked_here is not None:
+                    tracked_here.add(f"{tracker_name}/{run.name}")
                 seq = by_name[run.name]
                 aucs.append(evaluate_sequence(run.boxes, seq.ground_truth, mode, visible=seq.visible).auc)
                 finite = [a for a in aucs if np.isfinite(a)]
@@ -244,9 +263,37 @@ def track_all(factory, tracker_name: str, sequences, layout: ResultLayout, worke
                     postfix["auc"] = f"{100 * np.mean(finite):.1f}"
                 bar.set_postfix(postfix, refresh=False)
             bar.update(1)
+    failed = f", failed {len(failures)}" if failures else ""
     note = f" ({skipped} already done, skipped; --force re-tracks them)" if skipped else ""
-    click.echo(f"{tracker_name}: tracked {len(sequences) - skipped} sequence(s) in {time.perf_counter() - t0:.1f} s{note}", err=True)
+    click.echo(f"{tracker_name}: tracked {len(sequences) - skipped - len(failures)} sequence(s){failed} in "
+               f"{time.perf_counter() - t0:.1f} s{note}", err=True)
     return failures
+
+
+def stored_trackers(results_dir: Path, style: str, sequences, exclude: set[str] = frozenset()) -> dict[str, ResultLayout]:
+    """Every folder of RESULTS/ holding a result file of at least one of these sequences, by name (sorted).
+
+    A folder of another dataset's results, or of none, is left out, so is a hidden one."""
+    if not results_dir.is_dir():
+        return {}
+    out = {}
+    for d in sorted(p for p in results_dir.iterdir() if p.is_dir() and not p.name.startswith(".")):
+        if d.name in exclude:
+            continue
+        layout = ResultLayout(results_dir, d.name, style)
+        if any(layout.boxes_path(s.name).is_file() for s in sequences):
+            out[d.name] = layout
+    return out
+
+
+def read_cluster_record(results_dir: Path) -> dict | None:
+    """The ``cluster`` record of the report already in RESULTS/ (an earlier ``--ray`` run), or ``None``."""
+    try:
+        report = json.loads((results_dir / "summary.json").read_text())
+    except (OSError, ValueError):
+        return None
+    cluster = report.get("cluster") if isinstance(report, dict) else None
+    return cluster if isinstance(cluster, dict) else None
 
 
 if __name__ == "__main__":

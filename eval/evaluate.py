@@ -14,15 +14,22 @@ status of every frame and scores it against absence labels. The toolkits
 ignore the file; results without it (another tool's) are evaluated as before.
 
 A sequence's result files are written to temporary names and renamed when the
-sequence is complete, so an interrupted run leaves no half file behind and the
-next run (resume) re-tracks only what is missing.
+sequence is complete (:func:`ettrack.common.util.write_atomic`), so an
+interrupted run leaves no half file behind and the next run (resume) re-tracks
+only what is missing.
+
+One step and one resume rule serve every runner: :func:`track_one` tracks a
+sequence and turns a bad input into a failed :class:`SequenceRun`, and
+:func:`split_done` separates the sequences already done; the local pool here
+and the Ray runner (:mod:`.ray_runner`) both use them, so they skip, track and
+fail alike.
 """
 
 from __future__ import annotations
 
+import glob
 import multiprocessing
-import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +38,7 @@ import cv2
 import numpy as np
 
 from ettrack.common.errors import EttrackError, InputError
+from ettrack.common.util import write_atomic
 from ettrack.runtime.loop import read_image_files, track_clip
 
 from .peers import PeerSpec, PeerTracker
@@ -70,17 +78,21 @@ class ResultLayout:
         return len(boxes) == n_frames
 
     def write(self, seq: str, boxes: np.ndarray, times: np.ndarray, scores: np.ndarray | None = None) -> None:
-        """Write the files atomically (temporary name, then rename), the boxes last: they mark the sequence done."""
+        """Write the files atomically (temporary name, then rename), the boxes last: they mark the sequence done.
+
+        A temporary file of this sequence left by a killed run (``.<file>.*tmp``: the kill came between write and
+        rename, where nothing could remove it) is removed first: one writer tracks a sequence at a time."""
         bp, tp = self.boxes_path(seq), self.times_path(seq)
         bp.parent.mkdir(parents=True, exist_ok=True)
         files = [(tp, "".join(f"{t:.6f}\n" for t in times))]
         if scores is not None:
             files.append((self.scores_path(seq), "".join(f"{float(v):.6f}\n" for v in scores)))
         files.append((bp, "".join(",".join(f"{v:.4f}" for v in b) + "\n" for b in boxes)))
+        for path, _ in files:
+            for stale in path.parent.glob(f".{glob.escape(path.name)}.*tmp"):
+                stale.unlink(missing_ok=True)
         for path, text in files:
-            tmp = path.with_name(f".{path.name}.tmp")
-            tmp.write_text(text)
-            os.replace(tmp, path)
+            write_atomic(path, text)
 
     def read(self, seq: str) -> tuple[np.ndarray, np.ndarray | None]:
         """Boxes (T,4) and per-frame seconds (T,) if a time file exists; raises InputError if missing."""
@@ -163,17 +175,48 @@ def _init_worker(factory) -> None:
     _WORKER["tracker"] = factory()
 
 
-def _run_one(job: tuple[str, list[str], tuple[float, ...], ResultLayout]) -> SequenceRun:
-    name, frames, init_box, layout = job
+def track_one(tracker: Callable[[], object], name: str, frames: Sequence[str], init_box: Sequence[float]) -> SequenceRun:
+    """Track one sequence through the one loop (:func:`ettrack.runtime.loop.track_clip`); writes nothing.
+
+    ``tracker()`` gives the tracker; it is called inside, so a problem in
+    making it (a damaged model on a Ray worker, a node that cannot see the
+    dataset) fails this sequence like an unreadable frame does: an input
+    problem is a failed run with its reason, never an exception. Anything
+    else (a bug, a dying process) propagates, for the runner (Ray retries it).
+    """
     try:
-        clip = track_clip(_WORKER["tracker"], read_image_files(frames), [init_box])
-        boxes, times, scores = clip.first_target, clip.seconds, clip.scores[:, 0]
-        layout.write(name, boxes, times, scores)
-        return SequenceRun(name, boxes, times, scores=scores)
+        clip = track_clip(tracker(), read_image_files(list(frames)), [tuple(float(v) for v in init_box)])
+        return SequenceRun(name, clip.first_target, clip.seconds, scores=clip.scores[:, 0])
     except EttrackError as e:
         return SequenceRun(name, error=str(e))
     except (cv2.error, ValueError, OSError) as e:
         return SequenceRun(name, error=f"{type(e).__name__}: {e}")
+
+
+def split_done(sequences: list, layout: ResultLayout, force: bool = False) -> tuple[list[SequenceRun], list]:
+    """(runs of the sequences already done, marked ``skipped``; the sequences to track), in the given order.
+
+    Done means a complete, readable result (:meth:`ResultLayout.is_done`);
+    ``force`` tracks everything again. The resume rule of every runner.
+    """
+    done, todo = [], []
+    for seq in sequences:
+        if not force and layout.is_done(seq.name, len(seq.frames)):
+            done.append(SequenceRun(seq.name, *layout.read(seq.name), skipped=True))
+        else:
+            todo.append(seq)
+    return done, todo
+
+
+def _run_one(job: tuple[str, list[str], tuple[float, ...], ResultLayout]) -> SequenceRun:
+    name, frames, init_box, layout = job
+    run = track_one(lambda: _WORKER["tracker"], name, frames, init_box)
+    if run.error is None:
+        try:
+            layout.write(name, run.boxes, run.times, run.scores)
+        except OSError as e:  # a results folder that cannot be written fails the sequence, as before
+            return SequenceRun(name, error=f"cannot write {e.filename or layout.boxes_path(name)}: {e.strerror or e}")
+    return run
 
 
 def run_sequences(
@@ -190,12 +233,9 @@ def run_sequences(
     sequences (for ours, 1 onnxruntime thread a process by default:
     processes, not threads, use the cores best here).
     """
-    todo = []
-    for seq in sequences:
-        if not force and layout.is_done(seq.name, len(seq.frames)):
-            yield SequenceRun(seq.name, *layout.read(seq.name), skipped=True)
-            continue
-        todo.append((seq.name, [str(f) for f in seq.frames], tuple(float(v) for v in seq.init_box), layout))
+    done, pending = split_done(sequences, layout, force)
+    yield from done
+    todo = [(seq.name, [str(f) for f in seq.frames], tuple(float(v) for v in seq.init_box), layout) for seq in pending]
     if not todo:
         return
     if workers <= 1:

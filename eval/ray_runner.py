@@ -30,6 +30,7 @@ install does not need it (``pip install 'ettrack[ray]'`` adds it).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import logging
 import os
@@ -43,17 +44,15 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-import cv2
-
 from ettrack.common.errors import EttrackError, InputError, ModelFileError
-from ettrack.common.util import sha256_file
-from ettrack.runtime.loop import read_image_files, track_clip
+from ettrack.common.util import ettrack_version, sha256_file, write_atomic
 
-from .evaluate import EttrackFactory, PeerFactory, ResultLayout, SequenceRun
+from .evaluate import EttrackFactory, PeerFactory, ResultLayout, SequenceRun, split_done, track_one
 from .peers import NANOTRACK_FILES, VITTRACK_FILE, PeerSpec, peer_model_files
 
-__all__ = ["EXIT_CLUSTER_LOST", "RAY_EXTRA", "ClusterConnectError", "ClusterLostError", "RayMissingError", "RayRunner",
-           "describe_nodes", "import_ray"]
+__all__ = ["EXIT_CLUSTER_LOST", "LOCAL_NODE_IP", "RAY_EXTRA", "ClusterConnectError", "ClusterLostError",
+           "RayMissingError", "RayRunner", "describe_nodes", "import_ray", "merge_cluster_record", "ray_address_file",
+           "starts_local_ray"]
 
 RAY_EXTRA = "pip install 'ettrack[ray]'"
 EXIT_CLUSTER_LOST = 4
@@ -80,22 +79,82 @@ class ClusterLostError(EttrackError):
     exit_code = EXIT_CLUSTER_LOST
 
 
-def import_ray():
-    """The ``ray`` module, or :class:`RayMissingError` naming the extra that installs it."""
+# -- a Ray that makes no call outside this machine --------------------------------------------------------------
+
+#: The node address of the local Ray ettrack starts (``--ray local``): loopback, so nothing else can reach it.
+LOCAL_NODE_IP = "127.0.0.1"
+# What Ray 2.61 does unless told otherwise, measured with `strace -f -e trace=connect` (tests/test_ray.py):
+# * usage statistics: on unless RAY_USAGE_STATS_ENABLED=0 (`ray start --disable-usage-stats` sets the same);
+# * its own IP: ray.util.get_node_ip_address() asks the routing table for 8.8.8.8:53 (a UDP connect) in the driver,
+#   and in the runtime-env agent even when the node was given --node-ip-address; ray.init(_node_ip_address=
+#   "127.0.0.1") is mapped back through that same probe (services.resolve_ip_for_localhost). Ray's own switch for a
+#   one-machine Ray on 127.0.0.1 (its default on Windows and macOS) turns the probe off in every process it starts;
+#   it must be set before `import ray`, which reads it once;
+# * the head's dashboard process (started even with include_dashboard=False, for its UsageStatsHead module) asks
+#   the cloud metadata address 169.254.169.254 and resolves metadata.google.internal once, to name the cloud,
+#   whatever the usage setting. It does so through `requests`, which honours the proxy variables: for the local
+#   Ray's start only, HTTP goes to a closed loopback port (9, discard) and fails at once, while Ray's own gRPC on
+#   127.0.0.1 is exempt (no_proxy).
+USAGE_STATS_ENV = "RAY_USAGE_STATS_ENABLED"
+_LOOPBACK_RAY_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+_DEAD_PROXY = "http://127.0.0.1:9"
+_NO_PROXY = "127.0.0.1,localhost,::1"
+
+
+@contextlib.contextmanager
+def _environment(values: dict[str, str]):
+    """``os.environ`` updated for the block, then as it was (what Ray's processes inherit when they start)."""
+    before = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
     try:
-        import ray
+        yield
+    finally:
+        for k, v in before.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def ray_address_file() -> Path:
+    """Where ``ray start`` records the cluster started on this machine (Ray's ``get_ray_address_file(None)``).
+
+    Mirrored, not imported: it decides whether a local Ray is started, which must be known before
+    ``import ray`` (a test checks the two agree)."""
+    temp = os.environ.get("RAY_TMPDIR") or (os.environ.get("TMPDIR") if sys.platform.startswith("linux") else None)
+    return Path(temp or "/tmp") / "ray" / "ray_current_cluster"
+
+
+def _recorded_address() -> str:
+    try:
+        return ray_address_file().read_text().strip() or "auto"
+    except OSError:
+        return "auto"
+
+
+def starts_local_ray(address: str | None) -> bool:
+    """Whether ``ray.init(address)`` starts a new Ray on this machine (Ray's rule): ``"local"``, or no address with
+    neither ``RAY_ADDRESS`` nor a cluster started here by ``ray start``."""
+    if address is None:
+        address = os.environ.get("RAY_ADDRESS") or None
+        if address is None:
+            return not ray_address_file().is_file()
+    return address == "local"
+
+
+def import_ray(local: bool = False):
+    """The ``ray`` module, or :class:`RayMissingError` naming the extra that installs it.
+
+    Usage statistics are off unless the environment says otherwise; with ``local`` (a Ray started here for the
+    run) Ray is told it is a one-machine Ray on 127.0.0.1 before it is imported (see above)."""
+    os.environ.setdefault(USAGE_STATS_ENV, "0")
+    values = {_LOOPBACK_RAY_ENV: os.environ.get(_LOOPBACK_RAY_ENV, "0")} if local else {}
+    try:
+        with _environment(values):
+            import ray
     except ImportError as e:
         raise RayMissingError(f"--ray needs Ray, which is not installed here ({e}); install it with: {RAY_EXTRA}") from None
     return ray
-
-
-def _ettrack_version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("ettrack")
-    except PackageNotFoundError:  # a source tree on sys.path, not installed
-        return "unknown"
 
 
 # -- the model, shipped through the object store ------------------------------------------------------------
@@ -194,7 +253,7 @@ def _tracker_for(model: ShippedModel, node: dict[str, str]):
         # with SIGKILL, so a folder kept for the process's life would be left behind (tens of MB each time).
         folder = Path(tempfile.mkdtemp(prefix="ettrack-export-"))
         try:
-            for name, _ in model.files:
+            for name, _ in model.files:  # a folder of this process alone: no reader sees a half file
                 (folder / name).write_bytes(blobs[name])
             _TRACKERS[key] = model.make(folder)
         finally:
@@ -208,9 +267,7 @@ def _tracker_for(model: ShippedModel, node: dict[str, str]):
         for name, sha in model.files:
             path = folder / name
             if not path.is_file() or sha256_file(path) != sha:
-                tmp = folder / f".{name}.{os.getpid()}.tmp"
-                tmp.write_bytes(blobs[name])
-                os.replace(tmp, path)
+                write_atomic(path, blobs[name])
         _TRACKERS[key] = model.make(folder)
     return _TRACKERS[key]
 
@@ -230,20 +287,18 @@ def track_task(model: ShippedModel, name: str, frames: list[str], init_box: tupl
     """Track one sequence on a worker. Input problems return a failed run; only system failures raise."""
     t0 = time.perf_counter()
     node = _node()
-    try:
-        here = _ettrack_version()
+
+    def tracker():
+        here = ettrack_version()
         if here != driver_version:
             raise InputError(f"{_node_label(node)} has ettrack {here}, the driver {driver_version}: "
                              "install the same version on every node")
         if frames and not os.path.exists(frames[0]):
             raise InputError(f"{_node_label(node)} cannot see {Path(frames[0]).parent}: every node must see the "
                              "dataset under the same path (a shared file system)")
-        clip = track_clip(_tracker_for(model, node), read_image_files(frames), [init_box])
-        run = SequenceRun(name, clip.first_target, clip.seconds, scores=clip.scores[:, 0])  # as evaluate._run_one
-    except EttrackError as e:
-        run = SequenceRun(name, error=str(e))
-    except (cv2.error, ValueError, OSError) as e:  # as a local run (evaluate._run_one)
-        run = SequenceRun(name, error=f"{type(e).__name__}: {e}")
+        return _tracker_for(model, node)
+
+    run = track_one(tracker, name, frames, init_box)  # the local runner's step: the same loop, the same failures
     return TaskResult(run, node, 0 if run.error else len(frames), time.perf_counter() - t0)
 
 
@@ -284,16 +339,17 @@ class _Watchdog(threading.Thread):
         self.after, self.on_lost = after, on_lost
         self.last = time.monotonic()
         self.paused = False
-        self._stop = threading.Event()
+        # not `_stop`: threading.Thread has a method of that name, which fork handlers call
+        self._halt = threading.Event()
 
     def beat(self) -> None:
         self.last = time.monotonic()
 
     def stop(self) -> None:
-        self._stop.set()
+        self._halt.set()
 
     def run(self) -> None:
-        while not self._stop.wait(0.5):
+        while not self._halt.wait(0.5):
             silent = time.monotonic() - self.last
             if not self.paused and silent > self.after:
                 self.on_lost(silent)
@@ -332,12 +388,13 @@ class RayRunner:
     def __init__(self, address: str | None = None, threads: int = 1, max_retries: int = 3,
                  lost_after: float = DEFAULT_LOST_AFTER_S, connect_timeout: float = CONNECT_TIMEOUT_S,
                  log: Callable[[str], None] | None = None):
-        self.ray = ray = import_ray()
+        self.local = starts_local_ray(address)
+        self.ray = ray = import_ray(local=self.local)
         self.threads, self.max_retries, self.lost_after = threads, max_retries, lost_after
         self.log = log or (lambda msg: print(msg, file=sys.stderr))
-        self.address = address or os.environ.get("RAY_ADDRESS") or "local"  # until connected: what was asked for
-        self.version = _ettrack_version()
-        self._nodes: dict[str, dict] = {}
+        # until connected: what was asked for (no address: RAY_ADDRESS, else the one `ray start` recorded here)
+        self.address = "local" if self.local else address or os.environ.get("RAY_ADDRESS") or _recorded_address()
+        self.version = ettrack_version()
         # "tracker/sequence" -> the node and worker process whose result was written, and its seconds
         self.placements: dict[str, dict] = {}
         self.progress = Progress()
@@ -347,7 +404,16 @@ class RayRunner:
         watchdog = _Watchdog(connect_timeout, self._no_connection)
         watchdog.start()
         try:
-            ray.init(address=address, logging_level=logging.WARNING)
+            if self.local:
+                # The node IP given, no dashboard (nothing here uses it), and the start's outside probes refused
+                # (see LOCAL_NODE_IP); the variables reach the processes Ray starts now, and are restored after.
+                with _environment({_LOOPBACK_RAY_ENV: os.environ.get(_LOOPBACK_RAY_ENV, "0"),
+                                   **{k: _DEAD_PROXY for k in ("http_proxy", "HTTP_PROXY", "https_proxy", "HTTPS_PROXY")},
+                                   **{k: _NO_PROXY for k in ("no_proxy", "NO_PROXY")}}):
+                    ray.init(address="local", logging_level=logging.WARNING, include_dashboard=False,
+                             _node_ip_address=LOCAL_NODE_IP)
+            else:
+                ray.init(address=address, logging_level=logging.WARNING)
         except (ConnectionError, RuntimeError, ValueError) as e:
             raise ClusterConnectError(f"cannot connect to the Ray cluster at {self.address}: {e}") from None
         finally:
@@ -379,9 +445,12 @@ class RayRunner:
             self.ray.shutdown()
 
     def node_summary(self) -> dict:
-        """Per node: sequences, frames and task seconds, for the report's JSON."""
+        """This run's record for the report's JSON: per node the sequences, frames and task seconds, and per
+        ``tracker/sequence`` the node that ran its task (:func:`merge_cluster_record` merges it with an earlier
+        run's)."""
+        placements = {key: {k: v for k, v in p.items() if k != "pid"} for key, p in self.placements.items()}
         return {"address": self.address, "startup_seconds": round(self.startup_seconds, 3),
-                "nodes": sorted(self._nodes.values(), key=lambda n: (n["hostname"], n["ip"], n["node_id"]))}
+                "nodes": _nodes_of(placements), "placements": placements}
 
     def _alive(self) -> dict[str, dict]:
         return {n["NodeID"]: n for n in self.ray.nodes() if n.get("Alive")}
@@ -396,14 +465,8 @@ class RayRunner:
         self._known = alive
 
     def _count(self, res: TaskResult, tracker: str) -> None:
-        self.placements[f"{tracker}/{res.run.name}"] = {**res.node, "seconds": round(res.seconds, 3)}
-        node = {k: v for k, v in res.node.items() if k != "pid"}
-        n = self._nodes.setdefault(node["node_id"], {**node, "sequences": 0, "frames": 0, "seconds": 0.0,
-                                                     "trackers": {}})
-        n["sequences"] += 1
-        n["frames"] += res.frames
-        n["seconds"] = round(n["seconds"] + res.seconds, 3)
-        n["trackers"][tracker] = n["trackers"].get(tracker, 0) + 1
+        self.placements[f"{tracker}/{res.run.name}"] = {**res.node, "frames": res.frames,
+                                                        "seconds": round(res.seconds, 3)}
 
     def _no_connection(self, silent: float) -> None:
         """ray.init still trying after ``connect_timeout``: say so and end the process (exit 2)."""
@@ -431,12 +494,8 @@ class RayRunner:
         ``skipped``, a failed one carries its ``error`` and writes nothing.
         """
         ray = self.ray
-        todo = []
-        for seq in sequences:
-            if not force and layout.is_done(seq.name, len(seq.frames)):
-                yield SequenceRun(seq.name, *layout.read(seq.name), skipped=True)
-                continue
-            todo.append(seq)
+        done, todo = split_done(sequences, layout, force)
+        yield from done
         self.progress = Progress(total_frames=sum(len(s.frames) for s in todo))
         if not todo:
             return
@@ -505,6 +564,51 @@ class RayRunner:
         else:
             self.progress.total_frames -= len(seq.frames)
         return run
+
+
+def _nodes_of(placements: dict[str, dict]) -> list[dict]:
+    """Per node, from the ``tracker/sequence`` placements: sequences (each task once, a failed one too), frames
+    tracked, task seconds, sequences per tracker."""
+    nodes: dict[str, dict] = {}
+    for key, p in sorted(placements.items()):
+        where = {k: p[k] for k in ("node_id", "ip", "hostname")}
+        n = nodes.setdefault(p["node_id"], {**where, "sequences": 0, "frames": 0, "seconds": 0.0, "trackers": {}})
+        tracker = key.split("/", 1)[0]
+        n["sequences"] += 1
+        n["frames"] += p["frames"]
+        n["seconds"] = round(n["seconds"] + p["seconds"], 3)
+        n["trackers"][tracker] = n["trackers"].get(tracker, 0) + 1
+    return sorted(nodes.values(), key=lambda n: (n["hostname"], n["ip"], n["node_id"]))
+
+
+def _is_placement(p) -> bool:
+    return (isinstance(p, dict) and all(isinstance(p.get(k), str) for k in ("node_id", "ip", "hostname"))
+            and all(isinstance(p.get(k), (int, float)) for k in ("frames", "seconds")))
+
+
+def merge_cluster_record(earlier: dict | None, current: dict | None, retracked: set[str] = frozenset()) -> dict | None:
+    """The ``cluster`` record of a report whose results may come from several runs (resume, ``--force``, local).
+
+    Keyed by ``tracker/sequence``: this run's placements replace the earlier run's for the same sequence, the
+    earlier ones stand for the sequences this run skipped, and ``retracked`` names the sequences tracked here
+    without Ray (a local resume), whose earlier placements no longer describe their results. The per-node
+    counts are recomputed from what is left, so they describe the results in RESULTS/. An earlier record without
+    placements (ettrack 0.2) is kept whole when this run tracked nothing on a cluster, else replaced.
+    ``None`` when no result came from a cluster.
+    """
+    earlier = earlier if isinstance(earlier, dict) and isinstance(earlier.get("nodes"), list) else None
+    if earlier is not None and not isinstance(earlier.get("placements"), dict):
+        if current is None or not current["placements"]:
+            return earlier if not retracked else None
+        return current
+    placements = {k: v for k, v in (earlier or {}).get("placements", {}).items()
+                  if k not in retracked and _is_placement(v)}  # a hand-edited entry is dropped, not a traceback
+    placements.update((current or {}).get("placements", {}))
+    if not placements:
+        return current if current is not None else None
+    base = current if current is not None and (current["placements"] or earlier is None) else earlier
+    return {"address": base["address"], "startup_seconds": base.get("startup_seconds"),
+            "nodes": _nodes_of(placements), "placements": placements}
 
 
 def describe_nodes(summary: dict) -> list[str]:

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ettrack.common.params import StatusParams
+from ettrack.common.util import atomic_path, write_atomic
 
 from .metrics import (
     NORM_PRECISION_THRESHOLDS,
@@ -126,7 +127,9 @@ def write_report(out_dir: Path, dataset: str, trackers: list[TrackerScores], fai
                  tags: dict[str, list[str]] | None = None, cluster: dict | None = None) -> dict:
     """Write summary.{md,json}, per_sequence.{md,json}, success.png and precision.png into ``out_dir``.
 
-    ``cluster``: a Ray run's per-node counts (:meth:`~.ray_runner.RayRunner.node_summary`), kept in summary.json."""
+    ``cluster``: the per-node counts of the results that came from a Ray cluster
+    (:func:`~.ray_runner.merge_cluster_record`), kept in summary.json. Each file is written atomically: a reader
+    sees the old report or the new one."""
     out_dir.mkdir(parents=True, exist_ok=True)
     summaries = {t.name: t.summary() for t in trackers}
     mode = next((s.get("mode") for s in summaries.values() if "mode" in s), "pysot")
@@ -181,10 +184,10 @@ def write_report(out_dir: Path, dataset: str, trackers: list[TrackerScores], fai
         report["cluster"] = cluster
         lines.append(f"\nTracked on a Ray cluster of {len(cluster['nodes'])} node(s) at {cluster['address']}: "
                      "per-node counts in summary.json.")
-    (out_dir / "summary.md").write_text("\n".join(lines) + "\n")
-    (out_dir / "summary.json").write_text(json.dumps(report, indent=2, default=_json_default) + "\n")
-    (out_dir / "per_sequence.md").write_text("\n".join(seq_lines) + "\n")
-    (out_dir / "per_sequence.json").write_text(json.dumps(per_seq, indent=2, default=_json_default) + "\n")
+    write_atomic(out_dir / "summary.md", "\n".join(lines) + "\n")
+    write_atomic(out_dir / "summary.json", json.dumps(report, indent=2, default=_json_default) + "\n")
+    write_atomic(out_dir / "per_sequence.md", "\n".join(seq_lines) + "\n")
+    write_atomic(out_dir / "per_sequence.json", json.dumps(per_seq, indent=2, default=_json_default) + "\n")
     return report
 
 
@@ -235,7 +238,8 @@ def write_plots(out_dir: Path, dataset: str, trackers: list[TrackerScores], summ
         ax.legend(loc="lower left" if stem == "success" else "lower right", fontsize=9)
         fig.tight_layout()
         path = out_dir / f"{stem}.png"
-        fig.savefig(path)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png")
         plt.close(fig)
         paths.append(path)
     return paths

@@ -15,6 +15,7 @@ import os
 import shutil
 from pathlib import Path
 
+import click
 import cv2
 import numpy as np
 import pytest
@@ -309,6 +310,63 @@ def test_results_only_compare_by_hand(tmp_path: Path) -> None:
         assert (results / f).read_bytes()[:8] == PNG_SIGNATURE, f
 
 
+def test_results_only_keeps_every_tracker_in_results(tmp_path: Path) -> None:
+    """--results-only rewrites the report with every tracker whose results are in RESULTS/ for these sequences
+    (ours under another --name, a peer's), plus --compare; a folder of another dataset's results is left out."""
+    gt = {"s1": np.array([[10, 10, 40, 40]] * 5, float), "s2": np.array([[30, 30, 40, 40]] * 5, float)}
+    dataset = make_synthetic_otb(tmp_path / "synth", gt)
+    results = tmp_path / "RESULTS"
+    for tracker in ("ettrack", "fp32", "nanotrack"):
+        for name, boxes in gt.items():
+            write_boxes(results / tracker / f"{name}.txt", boxes)
+    write_boxes(results / "other_dataset" / "Basketball.txt", gt["s1"])
+    write_boxes(tmp_path / "published" / "s1.txt", gt["s1"] + [20, 0, 0, 0])
+    args = ("--results-only", "--dataset", dataset, "--format", "otb", "--results", results)
+    r = run_eval(*args)
+    assert r.exit_code == 0, r.output
+    assert list(json.loads((results / "summary.json").read_text())["trackers"]) == ["ettrack", "fp32", "nanotrack"]
+    r = run_eval(*args, "--name", "fp32", "--compare", f"SiamRPN={tmp_path / 'published'}")
+    assert r.exit_code == 0, r.output
+    summary = json.loads((results / "summary.json").read_text())
+    assert list(summary["trackers"]) == ["fp32", "ettrack", "nanotrack", "SiamRPN"]
+    assert summary["trackers"]["SiamRPN"]["missing"] == ["s2"]
+    md = (results / "summary.md").read_text()
+    for tracker in ("fp32", "ettrack", "nanotrack", "SiamRPN"):
+        assert f"| {tracker} | " in md
+    assert "other_dataset" not in md
+
+
+def test_help_version_and_shared_options() -> None:
+    """Every option has help text (--no-progress had none); --version names the command and the package."""
+    from ettrack.common.util import ettrack_version
+
+    r = CliRunner().invoke(main, ["--help"])
+    assert r.exit_code == 0
+    options = [p for p in main.params if isinstance(p, click.Option)]
+    assert all(p.help for p in options), [p.opts for p in options if not p.help]
+    assert "--no-progress" in r.output and "No progress bar" in r.output and "--no-verify" in r.output
+    r = CliRunner().invoke(main, ["--version"])
+    assert r.exit_code == 0 and r.output.strip() == f"ettrack-eval, ettrack {ettrack_version()}"
+
+
+def test_no_verify_skips_the_first_use_check(demo_export: Path, small_otb: Path, tmp_path: Path,
+                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    """--no-verify reaches load_backend (and the workers): OpenVINO fp32 on an export it never ran loads without the
+    check, so nothing is recorded, neither in the export folder nor in the user's cache."""
+    pytest.importorskip("openvino")
+    export = tmp_path / "export"
+    shutil.copytree(demo_export, export)
+    before = {p.name: p.read_bytes() for p in export.iterdir()}
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    monkeypatch.setenv("XDG_CACHE_HOME", str(cache))
+    r = run_eval("--onnx", export, "--dataset", small_otb, "--format", "otb", "--results", tmp_path / "R",
+                 "--backend", "openvino", "--no-verify")
+    assert r.exit_code == 0, r.output
+    assert {p.name: p.read_bytes() for p in export.iterdir()} == before
+    assert not list(cache.rglob("*")), list(cache.rglob("*"))
+
+
 def test_compare_missing_sequence_and_bad_time_file(tmp_path: Path) -> None:
     """A compare folder lacking one sequence and with an unparsable time file: reported, no traceback."""
     gt = {"s1": np.array([[10, 10, 40, 40]] * 5, float), "s2": np.array([[30, 30, 40, 40]] * 5, float)}
@@ -460,6 +518,8 @@ def test_bad_sequences_fail_alone(demo_export: Path, tmp_path: Path) -> None:
     r = run_eval("--onnx", demo_export, "--dataset", root, "--format", "otb", "--results", results, "--workers", 2)
     assert r.exit_code == EXIT_PARTIAL, r.output
     assert "ettrack-eval: 2 sequence(s) failed" in r.stderr
+    # badcount fails to load (never handed to the tracker); good and garbage are, and garbage fails
+    assert "ettrack: tracked 1 sequence(s), failed 1 in " in r.stderr
     assert "sequence badcount: 10 frames but 9 ground-truth boxes" in r.stderr
     assert "sequence garbage: cannot read image" in r.stderr and "0005.jpg" in r.stderr
 
