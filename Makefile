@@ -102,3 +102,14 @@ test-fast: setup
 
 clean:
 	rm -rf $(DEMO) $(EVAL_OUT) build *.egg-info .pytest_cache
+
+# The C++ runtime (cpp/, docs/cpp.md): libettrack and build/cpp/ettrack-track-cpp, configured against the OpenVINO
+# wheel of the venv (its headers, libs and OpenVINOConfig.cmake). Needs cmake, g++ and the Debian packages
+# libopencv-core-dev libopencv-imgproc-dev libopencv-imgcodecs-dev libopencv-videoio-dev nlohmann-json3-dev.
+# Install: cmake --install build/cpp --prefix PREFIX (library, headers, tool, find_package(ettrack) config).
+.PHONY: cpp
+CPP_BUILD := build/cpp
+cpp: setup
+	cmake -S cpp -B $(CPP_BUILD) -DCMAKE_BUILD_TYPE=Release \
+		-DOpenVINO_DIR="$$($(PY) -c 'import openvino, os; print(os.path.join(os.path.dirname(openvino.__file__), "cmake"))')"
+	cmake --build $(CPP_BUILD) -j2
