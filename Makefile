@@ -36,8 +36,12 @@ demo: setup
 lint: setup
 	$(VENV)/bin/ruff check .
 
+# Everything (about 15 min on a quiet 2-core machine; docs/testing.md), the slowest 15 printed at the end.
+# pytest's exit status 5 (no tests collected) fails here like any other: a run that checked nothing is no pass.
 test: lint
-	$(PY) -m pytest -q
+	@$(PY) -m pytest -q --durations=15 $(PYTEST_ARGS); rc=$$?; \
+	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests (exit 5): nothing was checked" >&2; fi; \
+	exit $$rc
 
 # Demo weights that track: the two-stage synthetic-data recipe of ettrack.train.recipe (about
 # 2 h on 2 CPU cores; a GPU is used when present), then held-out evaluation clips (a disjoint seed
@@ -97,8 +101,12 @@ bench: setup
 	$(VENV)/bin/ettrack-bench --onnx $(BENCH)/onnx --checkpoint $(BENCH_CKPT) $(if $(BENCH_CLIP),--clip $(BENCH_CLIP)) --soak 10000 $(BENCH_PEERS) \
 		--json bench/results/latest.json --markdown bench/results/latest.md
 
+# The edit loop (under 3 min): no exports, no wheel builds, no clusters (the tests marked slow, and every test
+# that uses an export fixture: tests/conftest.py marks those).
 test-fast: setup
-	$(PY) -m pytest -q -m "not slow"
+	@$(PY) -m pytest -q -m "not slow" --durations=10 $(PYTEST_ARGS); rc=$$?; \
+	if [ $$rc -eq 5 ]; then echo "make test-fast: pytest collected no tests (exit 5): nothing was checked" >&2; fi; \
+	exit $$rc
 
 clean:
 	rm -rf $(DEMO) $(EVAL_OUT) build *.egg-info .pytest_cache

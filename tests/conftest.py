@@ -1,9 +1,22 @@
-"""Shared fixtures: paths into ../shared (tests skip cleanly without it) and one export per session."""
+"""Shared fixtures: paths into ../shared (tests skip cleanly without it) and the exports a run makes once.
+
+A run exports at most three times, each once per session: ``demo_export`` (the
+shipped demo weights, fp32), ``demo_int8_export`` (the same graphs plus the int8
+variant calibrated on a few frames of the bundled clip) and ``ref_export`` (the
+fixture checkpoint of ../shared). These folders are shared by every test that
+asks for them, so no test may write into them: a test that writes gets its own
+cheap copy with :func:`export_copy` (graphs hard-linked, manifest copied), and a
+test that must prove nothing is written wraps the call in :func:`unchanged`.
+At the end of the run each shared export is checked to be as it was made.
+"""
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -21,6 +34,9 @@ DEV_ORBIT = FIXTURES / "seq_dev_orbit"
 REF_TRACKS = FIXTURES / "ref_tracks_dev_orbit.json"
 VOT_BAG = SHARED / "data" / "vot_bag"
 OTB_CROSSING = SHARED / "data" / "otb_crossing"
+# Frames of the bundled clip the shared int8 export is calibrated on: what the int8 tests used before they shared
+# one export (test_openvino's --calibration-frames 10); the bench and the CLI default use the whole clip.
+INT8_CALIBRATION_FRAMES = 10
 
 
 def need(path: Path) -> Path:
@@ -29,32 +45,147 @@ def need(path: Path) -> Path:
     return path
 
 
+# ----------------------------------------------------------------------------- copies and write checks
+
+
+def export_copy(src: Path, dst: Path) -> Path:
+    """A private copy of the export ``src`` at ``dst``, as ettrack-export left it, for a test that writes.
+
+    The ``.onnx`` graphs are hard-linked (no bytes copied, and nothing in
+    ettrack writes a graph in place: a re-export replaces the file by a rename,
+    which breaks the link and leaves ``src`` alone); every other file is
+    copied, and the manifest loses any ``backends`` records earlier loads of
+    ``src`` left. Falls back to a plain copy where ``dst`` is on another
+    file system.
+    """
+    def copy(s: str, d: str) -> None:
+        if s.endswith(".onnx"):
+            try:
+                os.link(s, d)
+                return
+            except OSError:
+                pass
+        shutil.copy2(s, d)
+
+    shutil.copytree(src, dst, copy_function=copy)
+    manifest = dst / "manifest.json"
+    if manifest.is_file():
+        raw = json.loads(manifest.read_text())
+        if raw.pop("backends", None) is not None:
+            manifest.write_text(json.dumps(raw, indent=2) + "\n")
+    return dst
+
+
+def reuse_graphs(monkeypatch: pytest.MonkeyPatch, src: Path) -> None:
+    """Make ``run_export`` take ``src``'s graphs instead of tracing them again with torch.onnx.export (1-5 min each).
+
+    Everything after the two torch.onnx.export calls (the export id stamped
+    into the graphs, onnx.checker, the parity check unless skipped, the
+    manifest) still runs for real on real graphs. The graphs are copied, not
+    linked: the stamp rewrites the file it is given.
+    """
+    import ettrack.export.exporter as exporter
+
+    monkeypatch.setattr(exporter, "export_template", lambda _m, path, _c: shutil.copy(src / "template.onnx", path))
+    monkeypatch.setattr(exporter, "export_search", lambda _m, path, _c: shutil.copy(src / "search.onnx", path))
+
+
+@pytest.fixture(name="export_copy", scope="session")
+def export_copy_fixture() -> Callable[[Path, Path], Path]:
+    """:func:`export_copy` as a fixture: ``export_copy(demo_export, tmp_path / "e")``."""
+    return export_copy
+
+
+def snapshot(folder: Path) -> dict[str, tuple[int, int, int]]:
+    """Every file under ``folder`` with its size, mtime (ns) and inode: a write of any kind changes one."""
+    out = {}
+    for p in sorted(folder.rglob("*")):
+        if p.is_file():
+            st = p.stat()
+            out[str(p.relative_to(folder))] = (st.st_size, st.st_mtime_ns, st.st_ino)
+    return out
+
+
+def changes(before: dict[str, tuple[int, int, int]], after: dict[str, tuple[int, int, int]]) -> list[str]:
+    """What differs between two snapshots, one phrase per file ("added x", "removed y", "rewrote z")."""
+    out = [f"added {k}" for k in after.keys() - before.keys()]
+    out += [f"removed {k}" for k in before.keys() - after.keys()]
+    out += [f"rewrote {k}" for k in before.keys() & after.keys() if before[k] != after[k]]
+    return sorted(out)
+
+
+@contextmanager
+def unchanged(folder: Path) -> Iterator[None]:
+    """Fail if the block adds, removes or rewrites any file under ``folder``.
+
+    The check a test uses to prove nothing is written (file modes cannot: the
+    suite may run as root, for whom a read-only file is writable).
+    """
+    before = snapshot(folder)
+    yield
+    diff = changes(before, snapshot(folder))
+    assert not diff, f"{folder} was written to: {', '.join(diff)}"
+
+
+def _shared(folder: Path) -> Iterator[Path]:
+    """Yield a session export, then check no test wrote into it (a test that writes must use export_copy)."""
+    before = snapshot(folder)
+    yield folder
+    diff = changes(before, snapshot(folder))
+    assert not diff, (f"a test wrote into the shared export {folder} ({', '.join(diff)}): "
+                      "tests that write must work on export_copy(...)")
+
+
+# ----------------------------------------------------------------------------- the session's exports
+
+
 @pytest.fixture(scope="session")
 def ref_ckpt() -> Path:
     return need(REF_CKPT)
 
 
 @pytest.fixture(scope="session")
-def ref_export(tmp_path_factory: pytest.TempPathFactory, ref_ckpt: Path) -> Path:
-    """template.onnx + search.onnx + manifest.json exported (and verified) from the fixture checkpoint."""
+def ref_export(tmp_path_factory: pytest.TempPathFactory, ref_ckpt: Path) -> Iterator[Path]:
+    """template.onnx + search.onnx + manifest.json exported (and verified) from the fixture checkpoint; read-only."""
     pytest.importorskip("torch")
     from ettrack.export.exporter import ExportConfig, run_export
 
     out = tmp_path_factory.mktemp("ref_export")
     run_export(ExportConfig(checkpoint=ref_ckpt, out_dir=out), progress=lambda _m: None)
-    return out
+    yield from _shared(out)
 
 
 @pytest.fixture(scope="session")
-def demo_export(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The shipped demo weights exported (and verified): for tests that need some trained weights, not ../shared."""
+def demo_export(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+    """The shipped demo weights exported (and verified), fp32; read-only.
+
+    For tests that need trained weights without ../shared.
+    """
     pytest.importorskip("torch")
     from ettrack.export.exporter import ExportConfig, run_export
     from ettrack.model import DEMO_WEIGHTS
 
     out = tmp_path_factory.mktemp("demo_export")
     run_export(ExportConfig(checkpoint=DEMO_WEIGHTS, out_dir=out), progress=lambda _m: None)
-    return out
+    yield from _shared(out)
+
+
+@pytest.fixture(scope="session")
+def demo_int8_export(tmp_path_factory: pytest.TempPathFactory, demo_export: Path, bundled_clip: Path) -> Iterator[Path]:
+    """``demo_export`` with the int8 variant added, as ``ettrack-export --int8`` adds it; read-only.
+
+    The fp32 graphs are ``demo_export``'s own (hard-linked: the same export,
+    made once); the variant is calibrated on the first
+    :data:`INT8_CALIBRATION_FRAMES` frames of the bundled clip by the
+    exporter's own ``add_int8_variant``, checks included.
+    """
+    pytest.importorskip("onnxruntime.quantization")
+    from ettrack.export.int8 import CalibrationSource, add_int8_variant
+
+    out = export_copy(demo_export, tmp_path_factory.mktemp("demo_int8_export") / "export")
+    add_int8_variant(out, [CalibrationSource(bundled_clip, max_frames=INT8_CALIBRATION_FRAMES)],
+                     progress=lambda _m: None)
+    yield from _shared(out)
 
 
 @pytest.fixture(scope="session")
@@ -73,3 +204,53 @@ def ref_tracks() -> dict:
 @pytest.fixture(scope="session")
 def dev_orbit() -> Path:
     return need(DEV_ORBIT)
+
+
+# ----------------------------------------------------------------------------- the run as a whole
+
+#: Fixtures that export (a torch.onnx.export trace, 1-5 min on 2 cores) or add an int8 variant: every test that uses
+#: one, directly or through another fixture, is ``slow`` whatever its file says, so ``make test-fast`` never exports.
+EXPORTING_FIXTURES = frozenset({"ref_export", "demo_export", "demo_int8_export"})
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Backend first-use checks record into a cache of this run's own, not the developer's ~/.cache/ettrack.
+
+    A record left by an earlier run would otherwise decide whether a test sees the check run. Subprocesses (the
+    console scripts) inherit the folder. Every other tool's cache in it (pip's wheels, matplotlib's fonts) is a
+    link to the developer's own, so nothing else is rebuilt or downloaded again.
+    """
+    import tempfile
+
+    real = os.environ.get("XDG_CACHE_HOME", "")
+    real_cache = Path(real) if real and os.path.isabs(real) else Path.home() / ".cache"
+    run_cache = Path(tempfile.mkdtemp(prefix="ettrack-test-cache-"))
+    if real_cache.is_dir():
+        for entry in real_cache.iterdir():
+            if entry.name != "ettrack":
+                (run_cache / entry.name).symlink_to(entry)
+    config._ettrack_cache = str(run_cache)  # type: ignore[attr-defined]
+    os.environ["XDG_CACHE_HOME"] = str(run_cache)
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    folder = getattr(config, "_ettrack_cache", None)
+    if folder:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark ``slow`` every test that needs an export (before ``-m`` deselects by mark)."""
+    for item in items:
+        if EXPORTING_FIXTURES.intersection(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.slow)
+
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    """A run that collected nothing fails loudly: exit status 5 is not a pass (``make test`` and CI check it too)."""
+    if exitstatus == pytest.ExitCode.NO_TESTS_COLLECTED:
+        tr = session.config.pluginmanager.get_plugin("terminalreporter")
+        if tr is not None:
+            tr.write_line("ettrack: no tests were collected: this run checked nothing and fails (exit 5)", red=True)

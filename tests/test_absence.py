@@ -27,8 +27,8 @@ def test_lost_vs_absent_hand_computed():
     p, r, c = lost_vs_absent(statuses, absent)
     assert c == LostCounts(tp=3, fp=1, fn=2, tn=3)
     assert c.n == 9
-    assert p == pytest.approx(3 / 4)
-    assert r == pytest.approx(3 / 5)
+    assert p == 3 / 4  # tp / (tp + fp): the same IEEE division, exact
+    assert r == 3 / 5
 
 
 def test_lost_vs_absent_counts_frame_zero_when_asked():

@@ -13,6 +13,7 @@ from ettrack.common.geometry import polygon_to_box
 from ettrack.runtime.boxes import parse_box, read_init_file, validate_box
 
 from . import conftest
+from .bounds import F64_CHAIN, HAND_DECIMALS_REL, VOT_RECT_CENTRE_ABS
 
 SHARED = conftest.SHARED / "data"
 
@@ -102,10 +103,9 @@ def test_read_init_file_vot_polygon(tmp_path: Path) -> None:
     p.write_text("334.02,128.36,438.19,188.78,396.39,260.83,292.23,200.41\n")
     x, y, w, h = read_init_file(p)
     # pysot's area-preserving box (the one polygon rule): centre = the vertices' mean, area = the polygon's
-    assert (x + (w - 1) / 2, y + (h - 1) / 2) == pytest.approx((365.2075, 194.595))
-    assert (w - 1) * (h - 1) == pytest.approx(10031.0046, rel=1e-7)  # |p1p2| * |p2p3| by hand
-    assert (x, y, w, h) == pytest.approx(tuple(polygon_to_box([334.02, 128.36, 438.19, 188.78, 396.39, 260.83,
-                                                               292.23, 200.41])))
+    assert (x + (w - 1) / 2, y + (h - 1) / 2) == pytest.approx((365.2075, 194.595), rel=F64_CHAIN)
+    assert (w - 1) * (h - 1) == pytest.approx(10031.0046, rel=HAND_DECIMALS_REL)  # |p1p2| * |p2p3| by hand
+    assert (x, y, w, h) == tuple(polygon_to_box([334.02, 128.36, 438.19, 188.78, 396.39, 260.83, 292.23, 200.41]))
 
 
 def test_polygon_to_box_axis_aligned() -> None:
@@ -160,7 +160,7 @@ def test_shared_vot_polygon_keeps_the_rect_centre() -> None:
     """groundtruth_rect.txt is the polygon's min/max rectangle; pysot's box keeps its centre."""
     x, y, w, h = read_init_file(SHARED / "vot_bag" / "groundtruth_polygon.txt")
     rx, ry, rw, rh = read_init_file(SHARED / "vot_bag" / "groundtruth_rect.txt")
-    assert (x + (w - 1) / 2, y + (h - 1) / 2) == pytest.approx((rx + rw / 2, ry + rh / 2), abs=0.011)
+    assert (x + (w - 1) / 2, y + (h - 1) / 2) == pytest.approx((rx + rw / 2, ry + rh / 2), abs=VOT_RECT_CENTRE_ABS)
     assert w <= rw + 1 and h <= rh + 1
 
 

@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from .conftest import REPO
+from .bounds import DEMO_LAST_IOU, DEMO_MEAN_IOU, DEMO_MIN_IOU, FP32_BOUND
+from .conftest import REPO, reuse_graphs
 
 pytest.importorskip("torch")
 
@@ -23,11 +24,6 @@ from ettrack.eval.metrics import iou
 from ettrack.model import DEMO_NOTE, DEMO_WEIGHTS
 
 ORBIT = REPO / "runtime" / "data" / "orbit"
-# Measured with the shipped weights (2-vCPU AMD EPYC, onnxruntime 1.32): mean IoU 0.79, least 0.61,
-# last frame 0.94 over the 60 frames. The bounds leave room for other CPUs' float differences only.
-MIN_MEAN_IOU = 0.7
-MIN_IOU = 0.5
-MIN_LAST_IOU = 0.8
 
 
 def test_demo_weights_are_shipped_compactly():
@@ -38,16 +34,27 @@ def test_demo_weights_are_shipped_compactly():
 
 
 @pytest.mark.slow
-def test_demo_exports_the_demo_weights_and_tracks_the_bundled_clip(tmp_path: Path):
-    bindir = Path(sys.executable).parent
-    exp = subprocess.run([str(bindir / "ettrack-export"), str(tmp_path / "onnx")], capture_output=True, text=True)
-    assert exp.returncode == 0, exp.stderr
+def test_demo_exports_the_demo_weights_and_tracks_the_bundled_clip(tmp_path: Path, demo_export: Path, monkeypatch):
+    """``make demo``'s two commands: ``ettrack-export OUT`` (no checkpoint: the demo weights), ``ettrack-track``.
+
+    The export is the CLI's own run with its default checkpoint; the graphs it would trace are the session's
+    ``demo_export`` (the same weights through the same ``run_export``, traced once per run); the rest of the export
+    runs for real, parity check included. ettrack-track runs as the installed console script, as in ``make demo``.
+    """
+    from click.testing import CliRunner
+
+    from ettrack.export.cli import main as export_main
+
+    reuse_graphs(monkeypatch, demo_export)
+    exp = CliRunner().invoke(export_main, [str(tmp_path / "onnx")])  # verified, as make demo's export is
+    assert exp.exit_code == 0, exp.output
     assert "no checkpoint given: exporting the demo weights" in exp.stderr
     assert f"note: {DEMO_NOTE}" in exp.stdout
     manifest = json.loads((tmp_path / "onnx" / "manifest.json").read_text())
     assert manifest["checkpoint"]["note"] == DEMO_NOTE and manifest["checkpoint"]["file"] == DEMO_WEIGHTS.name
-    assert manifest["parity"]["max_abs"] <= 1e-4
+    assert manifest["parity"]["passed"] and manifest["parity"]["max_abs"] <= FP32_BOUND
 
+    bindir = Path(sys.executable).parent
     out = subprocess.run(
         [str(bindir / "ettrack-track"), "--onnx", str(tmp_path / "onnx"), str(ORBIT),
          "--output", str(tmp_path / "boxes.txt"), "--json", str(tmp_path / "t.jsonl"),
@@ -60,9 +67,9 @@ def test_demo_exports_the_demo_weights_and_tracks_the_bundled_clip(tmp_path: Pat
     gt = np.loadtxt(ORBIT / "groundtruth_rect.txt", delimiter=",")
     assert boxes.shape == gt.shape == (60, 4)
     overlap = iou(boxes, gt)
-    assert overlap.mean() >= MIN_MEAN_IOU, overlap.round(2)
-    assert overlap.min() >= MIN_IOU, overlap.round(2)  # on the object in every frame
-    assert overlap[-1] >= MIN_LAST_IOU, overlap.round(2)  # still on the object at the end of the orbit
+    assert overlap.mean() >= DEMO_MEAN_IOU, overlap.round(2)
+    assert overlap.min() >= DEMO_MIN_IOU, overlap.round(2)  # on the object in every frame
+    assert overlap[-1] >= DEMO_LAST_IOU, overlap.round(2)  # still on the object at the end of the orbit
     records = [json.loads(r) for r in (tmp_path / "t.jsonl").read_text().splitlines()]
     assert len(records) == 60
     assert (tmp_path / "a.mp4").stat().st_size > 0

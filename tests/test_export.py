@@ -13,6 +13,7 @@ onnx = pytest.importorskip("onnx")
 import onnxruntime as ort  # noqa: E402
 from click.testing import CliRunner  # noqa: E402
 
+from ettrack.common.parity import case_figures, worst  # noqa: E402
 from ettrack.export.cli import main as export_main  # noqa: E402
 from ettrack.export.exporter import ExportConfig, ExportError, run_export  # noqa: E402
 from ettrack.export.rewrite import (  # noqa: E402
@@ -24,10 +25,10 @@ from ettrack.model import load_model  # noqa: E402
 from ettrack.model.exemplar_transformer import ExemplarTransformer  # noqa: E402
 from ettrack.model.preprocess import normalise  # noqa: E402
 
+from .bounds import FP32_BOUND, TORCH_REL_BOUND, UNREACHABLE_BOUND, rel_max_abs  # noqa: E402
 from .conftest import REPO  # noqa: E402
 
-ONNX_TOL = 1e-4  # the export's own verification bound
-REWRITE_TOL = 1e-5
+STRIDE = 16  # the network's stride: reg (search px) / 16 is the box head's own output
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +45,7 @@ def test_batched_exemplar_layer_equals_faithful(model, n):
         x = torch.randn(n, layer.channels, 16, 16)
         with torch.no_grad():
             ref, got = layer(x), BatchedExemplarTransformer(layer)(x)
-        assert np.abs((ref - got).numpy()).max() <= REWRITE_TOL
+        assert rel_max_abs(ref.numpy(), got.numpy()) <= TORCH_REL_BOUND
 
 
 @pytest.mark.parametrize("color", ["bgr", "rgb"])
@@ -57,9 +58,8 @@ def test_rewritten_graphs_equal_model_on_pixels(model, color):
         ref_feats = model.template(normalise(z, color))
         cls, reg = SearchGraph(model, color)(feats, torch.from_numpy(x))
         ref_cls, ref_reg = model.track(ref_feats, normalise(x, color))
-    assert np.abs((feats - ref_feats).numpy()).max() <= REWRITE_TOL
-    assert np.abs((cls - ref_cls).numpy()).max() <= REWRITE_TOL
-    assert np.abs((reg - ref_reg).numpy()).max() <= REWRITE_TOL
+    for got, want in ((feats, ref_feats), (cls, ref_cls), (reg, ref_reg)):
+        assert rel_max_abs(want.numpy(), got.numpy()) <= TORCH_REL_BOUND
 
 
 def test_pixel_normalise_holds_only_what_it_uses():
@@ -74,7 +74,7 @@ def test_pixel_normalise_holds_only_what_it_uses():
         assert list(stage.state_dict()) == []  # non-persistent: checkpoints and graphs are unaffected
         with torch.no_grad():
             got = stage(torch.from_numpy(pixels))
-        assert np.abs((got - normalise(pixels, color)).numpy()).max() <= REWRITE_TOL
+        assert rel_max_abs(normalise(pixels, color).numpy(), got.numpy()) <= TORCH_REL_BOUND
 
 
 def _dims(vi):
@@ -128,9 +128,9 @@ def test_onnx_matches_pytorch(model, sessions, n, size):
     cls, reg = s_sess.run(None, {"template_features": feats, "search": x})
     score = size // 16
     assert cls.shape == (n, 1, score, score) and reg.shape == (n, 4, score, score)
-    assert np.abs(feats - ref_feats.numpy()).max() <= ONNX_TOL
-    assert np.abs(cls - ref_cls.numpy()).max() <= ONNX_TOL
-    assert np.abs(reg - ref_reg.numpy()).max() <= ONNX_TOL
+    figures = case_figures({"template_features": ref_feats.numpy(), "cls": ref_cls.numpy(), "reg": ref_reg.numpy()},
+                           {"template_features": feats, "cls": cls, "reg": reg})
+    assert worst([figures], STRIDE) <= FP32_BOUND, figures
 
 
 def test_manifest_describes_the_export(ref_export, ref_ckpt):
@@ -149,12 +149,12 @@ def test_manifest_describes_the_export(ref_export, ref_ckpt):
     assert raw["tracker"]["lr"] == 0.616 and raw["tracker"]["context_amount"] == 0.5
     assert set(raw["versions"]) >= {"torch", "onnx", "onnxruntime"}
     assert raw["exporter"] == {"api": "torch.onnx.export(dynamo=True)", "opset": 18}
-    assert raw["parity"]["passed"] and raw["parity"]["max_abs"] <= ONNX_TOL
+    assert raw["parity"]["passed"] and raw["parity"]["max_abs"] <= FP32_BOUND
+    assert raw["parity"]["tolerance"] == FP32_BOUND  # the exporter holds itself to the one fp32 bound
     assert {(c["batch"], c["search_size"]) for c in raw["parity"]["cases"]} == {(1, 256), (1, 288), (3, 256), (3, 288)}
     # the bound is in the network's units: reg (search px) counts divided by the stride it was multiplied by
     cases = raw["parity"]["cases"]
-    assert raw["parity"]["max_abs"] == max(
-        max(c["template_features_max_abs"], c["cls_max_abs"], c["reg_max_abs"] / 16) for c in cases)
+    assert raw["parity"]["max_abs"] == worst(cases, STRIDE)
     assert raw["parity"]["units"] == "template features, cls logits, reg / 16 (reg_max_abs in search px)"
     for role in ("template", "search"):
         assert raw["graphs"][role]["sha256"] == sha256_file(ref_export / raw["graphs"][role]["file"])
@@ -196,9 +196,10 @@ def reuse_graphs(ref_export, monkeypatch):
 
 def test_failed_parity_fails_export_with_figures(ref_ckpt, tmp_path, reuse_graphs):
     """A parity figure over the tolerance fails the export, names the figures, and leaves no graphs behind."""
-    message = r"onnxruntime disagrees with PyTorch by .* > 1e-12 \(template features, cls logits, reg / 16 .*; N=1 S=256: feat"
+    message = (rf"onnxruntime disagrees with PyTorch by .* > {UNREACHABLE_BOUND:g} "
+               r"\(template features, cls logits, reg / 16 .*; N=1 S=256: feat")
     with pytest.raises(ExportError, match=message):
-        run_export(ExportConfig(ref_ckpt, tmp_path / "out", tolerance=1e-12), progress=lambda _m: None)
+        run_export(ExportConfig(ref_ckpt, tmp_path / "out", tolerance=UNREACHABLE_BOUND), progress=lambda _m: None)
     assert not list((tmp_path / "out").glob("*.onnx")) and not (tmp_path / "out" / "manifest.json").exists()
 
 

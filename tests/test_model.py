@@ -1,7 +1,8 @@
 """The PyTorch model: architecture, checkpoint loading, and parity with the reference outputs.
 
-Parity (and batching, whose 1e-5 bound fits the reference weights' output scale) needs ../shared's
-reference checkpoint and outputs; checkpoint loading and its errors run on the shipped demo weights.
+Parity and batching (held to tests.bounds.TORCH_REL_BOUND: PyTorch against PyTorch, relative to each output's
+scale) need ../shared's reference checkpoint and outputs; checkpoint loading and its errors run on the shipped
+demo weights.
 """
 
 from __future__ import annotations
@@ -15,9 +16,8 @@ torch = pytest.importorskip("torch")
 
 from ettrack.model import DEMO_WEIGHTS, CheckpointError, ETTrack, load_model, read_state_dict, save_checkpoint  # noqa: E402
 
+from .bounds import TORCH_REL_BOUND, rel_max_abs  # noqa: E402
 from .conftest import FIXTURES, SHARED, need  # noqa: E402
-
-PARITY_TOL = 1e-5
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +52,7 @@ def test_loaded_model_is_eval_and_cpu(demo_model):
 def test_backbone_matches_reference_zf(model, ref_io):
     with torch.no_grad():
         zf = model.backbone_net(torch.from_numpy(ref_io["z"]))
-    assert np.abs(zf.numpy() - ref_io["zf"]).max() <= PARITY_TOL
+    assert rel_max_abs(ref_io["zf"], zf.numpy()) <= TORCH_REL_BOUND
 
 
 @pytest.mark.parametrize("size", [256, 288])
@@ -63,8 +63,8 @@ def test_forward_matches_reference(model, ref_io, size):
         feats = model.template(torch.from_numpy(ref_io["z"]))
         cls2, reg2 = model.track(feats, torch.from_numpy(x))
     assert cls.shape == ref_io[f"cls{size}"].shape and reg.shape == ref_io[f"reg{size}"].shape
-    assert np.abs(cls.numpy() - ref_io[f"cls{size}"]).max() <= PARITY_TOL
-    assert np.abs(reg.numpy() - ref_io[f"reg{size}"]).max() <= PARITY_TOL
+    assert rel_max_abs(ref_io[f"cls{size}"], cls.numpy()) <= TORCH_REL_BOUND
+    assert rel_max_abs(ref_io[f"reg{size}"], reg.numpy()) <= TORCH_REL_BOUND
     assert torch.equal(cls, cls2) and torch.equal(reg, reg2)
 
 
@@ -76,8 +76,8 @@ def test_batch_of_three_equals_three_singles(model, ref_io):
         cls, reg = model(z, x)
         for i in range(3):
             c, r = model(z[i : i + 1], x[i : i + 1])
-            assert np.abs((cls[i : i + 1] - c).numpy()).max() <= PARITY_TOL
-            assert np.abs((reg[i : i + 1] - r).numpy()).max() <= PARITY_TOL
+            assert rel_max_abs(c.numpy(), cls[i : i + 1].numpy()) <= TORCH_REL_BOUND
+            assert rel_max_abs(r.numpy(), reg[i : i + 1].numpy()) <= TORCH_REL_BOUND
 
 
 def test_both_checkpoint_formats_load(tmp_path, demo_model):
@@ -131,7 +131,7 @@ def test_missing_empty_corrupt_checkpoints(tmp_path):
         load_model(empty)
     garbage = tmp_path / "garbage.pth"
     garbage.write_bytes(b"\x00\x01 not a checkpoint" * 100)
-    with pytest.raises(CheckpointError, match="cannot read checkpoint"):
+    with pytest.raises(CheckpointError, match="is not a PyTorch checkpoint"):  # named before torch.load sees it
         load_model(garbage)
     not_sd = tmp_path / "list.pth"
     torch.save([torch.zeros(1)], not_sd)

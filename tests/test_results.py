@@ -23,6 +23,8 @@ from ettrack.runtime.results import (
     format_box_line,
 )
 
+from .bounds import FPS_REL
+
 # --- BoxWriter ---------------------------------------------------------------
 
 
@@ -136,7 +138,7 @@ def test_video_writer_round_trip(tmp_path: Path, ext: str) -> None:
         assert vw.frames_written == 8
     cap = cv2.VideoCapture(str(p))
     assert cap.isOpened()
-    assert cap.get(cv2.CAP_PROP_FPS) == pytest.approx(12.0)
+    assert cap.get(cv2.CAP_PROP_FPS) == pytest.approx(12.0, rel=FPS_REL)
     frames = []
     while True:
         ok, f = cap.read()

@@ -32,6 +32,8 @@ from ettrack.runtime.track_math import (
     update_state,
 )
 
+from .bounds import F64_CHAIN, F64_COMPLEMENT, F64_FEW_ULPS, F64_LIBM, SIGMOID_20_TAIL
+
 P = TrackerParams()
 sizes = st.floats(1.0, 2000.0, allow_nan=False)
 
@@ -101,12 +103,12 @@ def reference_update(cls, reg, pos, sz, scale_z, window, instance, im_w, im_h, p
 def test_hann_window_values():
     w = hann_window(5)
     h = np.array([0.0, 0.5, 1.0, 0.5, 0.0])
-    np.testing.assert_allclose(w, h[:, None] * h[None, :], atol=1e-15)
+    np.testing.assert_allclose(w, h[:, None] * h[None, :], atol=F64_FEW_ULPS)
     assert hann_window(16).shape == (16, 16)
     for s in (16, 18):
         n = np.arange(s)
         han = 0.5 - 0.5 * np.cos(2 * np.pi * n / (s - 1))
-        np.testing.assert_allclose(hann_window(s), np.outer(han, han), atol=1e-15)
+        np.testing.assert_allclose(hann_window(s), np.outer(han, han), atol=F64_FEW_ULPS)
     np.testing.assert_array_equal(hann_window(1), [[1.0]])
 
 
@@ -228,11 +230,11 @@ def test_sigmoid_values_and_stability():
         with np.errstate(all="raise"):
             y = sigmoid(x)
     assert y[3] == 0.5 and y[0] == 0.0 and y[-1] == 1.0
-    np.testing.assert_allclose(y[1:-1], [1 / (1 + math.exp(-v)) for v in x[1:-1]], rtol=1e-15)
-    np.testing.assert_allclose(sigmoid(-x) + y, 1.0, rtol=0, atol=2e-16)
+    np.testing.assert_allclose(y[1:-1], [1 / (1 + math.exp(-v)) for v in x[1:-1]], rtol=F64_FEW_ULPS)
+    np.testing.assert_allclose(sigmoid(-x) + y, 1.0, rtol=0, atol=F64_COMPLEMENT)
     # the small tail keeps its relative accuracy instead of being rounded to 0
-    assert sigmoid(-30.0) == pytest.approx(math.exp(-30) / (1 + math.exp(-30)), rel=1e-15)
-    assert sigmoid(-700.0) == pytest.approx(math.exp(-700), rel=1e-13)
+    assert sigmoid(-30.0) == pytest.approx(math.exp(-30) / (1 + math.exp(-30)), rel=F64_FEW_ULPS)
+    assert sigmoid(-700.0) == pytest.approx(math.exp(-700), rel=F64_LIBM)
     assert sigmoid(np.float32(2.0)).dtype == np.float64
 
 
@@ -265,11 +267,11 @@ def test_size_penalty_hand_values():
     assert size_penalty(one, one, one + 40, one + 20, np.array([[40.0, 20.0]]), 0.007)[0, 0, 0] == 1.0
     # target 10x10, box 20x10: s_c = sqrt(35*25)/20, r_c = 2
     got = size_penalty(one, one, one + 20, one + 10, np.array([[10.0, 10.0]]), 0.007)[0, 0, 0]
-    assert got == pytest.approx(math.exp(-(2 * math.sqrt(875) / 20 - 1) * 0.007), rel=1e-14)
+    assert got == pytest.approx(math.exp(-(2 * math.sqrt(875) / 20 - 1) * 0.007), rel=F64_CHAIN)
     # a box half the size is penalised like one twice the size
     half = size_penalty(one, one, one + 5, one + 5, np.array([[10.0, 10.0]]), 0.1)
     double = size_penalty(one, one, one + 20, one + 20, np.array([[10.0, 10.0]]), 0.1)
-    assert half[0, 0, 0] == pytest.approx(double[0, 0, 0], rel=1e-15) and half[0, 0, 0] < 1
+    assert half[0, 0, 0] == pytest.approx(double[0, 0, 0], rel=F64_FEW_ULPS) and half[0, 0, 0] < 1
 
 
 @settings(max_examples=50, deadline=None)
@@ -288,7 +290,7 @@ def test_size_penalty_matches_scalar_loop(seed, k):
                 want = _scalar_penalty(
                     x1[b, i, j], y1[b, i, j], x2[b, i, j], y2[b, i, j], ts[b, 0], ts[b, 1], 0.007
                 )
-                assert got[b, i, j] == pytest.approx(want, rel=1e-13)
+                assert got[b, i, j] == pytest.approx(want, rel=F64_LIBM)
     # batch rows equal single-target calls, bit for bit
     for b in range(k):
         single = size_penalty(x1[b : b + 1], y1[b : b + 1], x2[b : b + 1], y2[b : b + 1], ts[b], 0.007)
@@ -361,7 +363,7 @@ def test_update_state_zero_rate_keeps_size():
         np.zeros(2), np.ones(2), np.array([0.37, 1.9]), 256, 0.616,
     )
     np.testing.assert_array_equal(got, (size * np.array([[0.37], [1.9]])) / np.array([[0.37], [1.9]]))
-    np.testing.assert_allclose(got, size, rtol=1e-15)
+    np.testing.assert_allclose(got, size, rtol=F64_FEW_ULPS)
 
 
 def test_clamp_state():
@@ -448,9 +450,9 @@ def test_track_step_hand_case():
     got = track_step(cls, reg, center, size, scale, hann_window(s), score_grid(s, instance, 16),
                      instance, (640, 480), P)
     assert tuple(got.peak_rc[0]) == (8, 9)
-    np.testing.assert_allclose(got.center, [[316.0, 200.0]], rtol=1e-15)
-    np.testing.assert_allclose(got.size, [[63.5, 63.5]], rtol=1e-15)
-    assert got.score[0] == pytest.approx(1.0, abs=1e-8)
+    np.testing.assert_allclose(got.center, [[316.0, 200.0]], rtol=F64_FEW_ULPS)
+    np.testing.assert_allclose(got.size, [[63.5, 63.5]], rtol=F64_FEW_ULPS)
+    assert got.score[0] == pytest.approx(1.0, abs=SIGMOID_20_TAIL)
     # clamped against a small frame
     got = track_step(cls, reg, center, size, scale, hann_window(s), score_grid(s, instance, 16),
                      instance, (50, 40), P)
