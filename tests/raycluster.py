@@ -44,6 +44,13 @@ while True:
         time.sleep(0.2)
 """
 NAMESPACE = ["unshare", "--net", "--pid", "--fork", "--mount-proc", "--kill-child"]
+# What docs/cluster.md tells a user to run on each machine (HEAD_IP / THIS_MACHINE_IP there), less the
+# test's --num-cpus and --temp-dir: the node's own address given (Ray does not look for it), usage statistics off,
+# no dashboard. NODE_ENV: the variables docs/cluster.md sets for them: usage statistics off, and the one notice
+# that a `ray start` head still sends when they are off (a "disabled" report to Ray's server) sent nowhere.
+HEAD_COMMAND = "start --head --port={port} --node-ip-address={ip} --disable-usage-stats --include-dashboard=false"
+NODE_COMMAND = "start --address={head} --node-ip-address={ip} --disable-usage-stats"
+NODE_ENV = {"RAY_USAGE_STATS_ENABLED": "0", "RAY_USAGE_STATS_REPORT_URL": "http://127.0.0.1:9/"}
 
 
 def namespaces_available() -> str | None:
@@ -57,29 +64,58 @@ def namespaces_available() -> str | None:
     return None if r.returncode == 0 else f"cannot create a network namespace (root needed): {r.stderr.strip()}"
 
 
-class RayCluster:
-    """``nodes`` Ray nodes of ``cpus`` CPUs each, in a private network + PID namespace, on 127.0.0.1:``port``."""
+class Namespace:
+    """A private network + PID namespace with only loopback up (``root``: its folders), and commands run inside.
 
-    def __init__(self, root: Path, nodes: int = 2, cpus: int = 1, port: int = 6379):
-        self.root, self.nodes, self.cpus, self.port = Path(root), nodes, cpus, port
-        self.address = f"127.0.0.1:{port}"
-        self.homes = [self.root / f"home-node{i}" for i in range(nodes)]
-        self.driver_home = self.root / "home-driver"  # no token of its own: it reads token_path
-        self.token_path = self.homes[0] / ".ray" / "auth_token"
+    The environment of a command inside is this process's without any ``RAY_*`` variable (so what a
+    test checks is what ettrack and Ray do by themselves), ``HOME`` a folder of the namespace's.
+    """
+
+    def __init__(self, root: Path):
+        self.root = Path(root)
+        self.driver_home = self.root / "home-driver"
         self.proc: subprocess.Popen | None = None
         self.init_pid: int | None = None
-        self.startup_seconds: float | None = None
-
-    # -- running things inside ------------------------------------------------------------------------------
 
     def env(self, home: Path | None = None, **extra: str) -> dict[str, str]:
         env = {k: v for k, v in os.environ.items() if not k.startswith("RAY_")}
         env.update(PATH=f"{BIN}{os.pathsep}{env.get('PATH', '')}", HOME=str(home or self.driver_home),
-                   RAY_USAGE_STATS_ENABLED="0", PYTHONUNBUFFERED="1")
-        if home is None:
-            env["RAY_AUTH_TOKEN_PATH"] = str(self.token_path)
+                   PYTHONUNBUFFERED="1")
         env.update(extra)
         return env
+
+    def open(self) -> Namespace:
+        """Start the namespace's first process and bring loopback up."""
+        self.root.mkdir(parents=True, exist_ok=True)
+        self.driver_home.mkdir(parents=True, exist_ok=True)
+        self.proc = subprocess.Popen([*NAMESPACE, sys.executable, "-c", INIT], stdin=subprocess.DEVNULL)
+        children = Path(f"/proc/{self.proc.pid}/task/{self.proc.pid}/children")
+        self.init_pid = int(self.wait_for(lambda: children.read_text().split(), 20, "namespace init")[0])
+        try:
+            self.run(["ip", "link", "set", "lo", "up"], timeout=20)
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def close(self) -> None:
+        """End the namespace (the kernel ends every process in it); raises if any of its processes is left."""
+        if self.proc is None:
+            return
+        left = self.pids()
+        if self.init_pid is not None and self.proc.poll() is None:
+            os.kill(self.init_pid, signal.SIGTERM)  # the kernel then kills every process in the namespace
+            try:
+                self.proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                os.kill(self.init_pid, signal.SIGKILL)
+                self.proc.wait(timeout=15)
+        self.proc = None
+        still = [p for p in left if Path(f"/proc/{p}").exists() and _alive(p)]
+        if still:
+            raise RuntimeError(f"processes of the test namespace still running: {still}")
+
+    # -- running things inside ------------------------------------------------------------------------------
 
     def command(self, args: list[str]) -> list[str]:
         assert self.init_pid is not None, "cluster not started"
@@ -144,27 +180,47 @@ class RayCluster:
             time.sleep(every)
         raise TimeoutError(f"{what}: not within {timeout:.0f} s")
 
+
+
+class RayCluster(Namespace):
+    """``nodes`` Ray nodes of ``cpus`` CPUs each, in a private network + PID namespace, on 127.0.0.1:``port``.
+
+    Started with the commands docs/cluster.md gives a user (:data:`HEAD_COMMAND`, :data:`NODE_COMMAND`:
+    the node IP given, usage statistics off, no dashboard)."""
+
+    def __init__(self, root: Path, nodes: int = 2, cpus: int = 1, port: int = 6379):
+        super().__init__(root)
+        self.nodes, self.cpus, self.port = nodes, cpus, port
+        self.address = f"127.0.0.1:{port}"
+        self.homes = [self.root / f"home-node{i}" for i in range(nodes)]
+        self.token_path = self.homes[0] / ".ray" / "auth_token"  # the driver has none of its own: it reads this
+        self.startup_seconds: float | None = None
+
+    def env(self, home: Path | None = None, **extra: str) -> dict[str, str]:
+        env = super().env(home, **NODE_ENV)
+        if home is None:
+            env["RAY_AUTH_TOKEN_PATH"] = str(self.token_path)
+        env.update(extra)
+        return env
+
     # -- life cycle -----------------------------------------------------------------------------------------
 
     def start(self, timeout: float = 180.0) -> RayCluster:
         t0 = time.perf_counter()
-        self.root.mkdir(parents=True, exist_ok=True)
-        self.proc = subprocess.Popen([*NAMESPACE, sys.executable, "-c", INIT], stdin=subprocess.DEVNULL)
-        children = Path(f"/proc/{self.proc.pid}/task/{self.proc.pid}/children")
-        self.init_pid = int(self.wait_for(lambda: children.read_text().split(), 20, "namespace init")[0])
+        self.open()
         try:
-            self.run(["ip", "link", "set", "lo", "up"], timeout=20)
-            for home in (*self.homes, self.driver_home):
+            for home in self.homes:
                 home.mkdir(parents=True, exist_ok=True)
             self.run([BIN / "ray", "get-auth-token", "--generate"], timeout=60, home=self.homes[0])
             for home in self.homes[1:]:  # the token shared with the node that joins, as a user copies it
                 (home / ".ray").mkdir(mode=0o700, exist_ok=True)
                 shutil.copy2(self.token_path, home / ".ray" / "auth_token")
-            common = ["--node-ip-address=127.0.0.1", f"--num-cpus={self.cpus}", "--disable-usage-stats"]
-            self.run([BIN / "ray", "start", "--head", f"--port={self.port}", f"--temp-dir={self.root / 'ray'}",
-                      "--include-dashboard=false", *common], timeout=timeout, home=self.homes[0])
+            ip = "127.0.0.1"
+            self.run([BIN / "ray", *HEAD_COMMAND.format(port=self.port, ip=ip).split(), f"--num-cpus={self.cpus}",
+                      f"--temp-dir={self.root / 'ray'}"], timeout=timeout, home=self.homes[0])
             for home in self.homes[1:]:
-                self.run([BIN / "ray", "start", f"--address={self.address}", *common], timeout=timeout, home=home)
+                self.run([BIN / "ray", *NODE_COMMAND.format(head=self.address, ip=ip).split(),
+                          f"--num-cpus={self.cpus}"], timeout=timeout, home=home)
             self.run(self.python("-m", "tests.raycluster", "wait", "--address", self.address,
                                  "--nodes", self.nodes, "--timeout", timeout), timeout=timeout + 30)
         except BaseException:
@@ -184,18 +240,7 @@ class RayCluster:
         except subprocess.TimeoutExpired:
             pass
         finally:
-            left = self.pids()
-            if self.init_pid is not None and self.proc.poll() is None:
-                os.kill(self.init_pid, signal.SIGTERM)  # the kernel then kills every process in the namespace
-                try:
-                    self.proc.wait(timeout=15)
-                except subprocess.TimeoutExpired:
-                    os.kill(self.init_pid, signal.SIGKILL)
-                    self.proc.wait(timeout=15)
-            self.proc = None
-        still = [p for p in left if Path(f"/proc/{p}").exists() and _alive(p)]
-        if still:
-            raise RuntimeError(f"processes of the test cluster still running: {still}")
+            self.close()
 
 
 def _alive(pid: int) -> bool:

@@ -9,13 +9,18 @@ file (ours and, with ../shared/peers, OpenCV's NanoTrack); a killed driver
 resumes with only the rest; a killed worker costs nothing and doubles
 nothing; a corrupt frame fails its sequence alone; a wrong token is refused;
 a lost cluster is said so with the finished results kept; no Ray, a clear
-message. Every wait is bounded in time.
+message; ``ettrack-eval --ray local`` (and ``--ray`` alone) under strace in a
+loopback-only namespace connects to nothing outside 127.0.0.0/8, turns Ray's
+usage statistics off, prints no traceback, and a resumed run keeps the
+cluster record. Every wait is bounded in time.
 """
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -31,7 +36,7 @@ from ettrack.eval.evaluate import EttrackFactory, PeerFactory, ResultLayout, run
 from ettrack.eval.peers import PeerSpec
 
 from .conftest import REPO, SHARED
-from .raycluster import RayCluster, namespaces_available
+from .raycluster import Namespace, RayCluster, namespaces_available
 
 PEERS = SHARED / "peers"
 OLD_MTIME = 1_000_000_000
@@ -428,3 +433,158 @@ main(sys.argv[1:])
     assert r.returncode == 2, r.stdout + r.stderr
     assert "ettrack-eval: error: --ray needs Ray" in r.stderr and "pip install 'ettrack[ray]'" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+# -- ettrack's own local Ray: no traceback, no outside connect, usage statistics off, the record kept on resume -----
+
+CONNECT = re.compile(r'connect\(\d+, \{sa_family=(AF_INET6?),.*?(?:inet_addr\("([^"]+)"\)|inet_pton\(AF_INET6, "([^"]+)")')
+
+
+def outside_connects(trace: Path) -> list[str]:
+    """The strace ``connect`` lines (``-e trace=connect``) to an IPv4/IPv6 address outside loopback."""
+    out = []
+    for line in trace.read_text().splitlines():
+        m = CONNECT.search(line)
+        if m is None:
+            continue  # AF_UNIX, AF_NETLINK: not the network
+        addr = ipaddress.ip_address(m.group(2) or m.group(3))
+        if isinstance(addr, ipaddress.IPv6Address) and addr.ipv4_mapped is not None:
+            addr = addr.ipv4_mapped
+        if not addr.is_loopback:
+            out.append(line)
+    return out
+
+
+def test_outside_connects_reads_strace_lines(tmp_path: Path) -> None:
+    """The parser the next test relies on, on the lines strace wrote when Ray 2.61 probed (before the fix)."""
+    trace = tmp_path / "t.txt"
+    trace.write_text(
+        '9775  connect(6, {sa_family=AF_INET, sin_port=htons(53), sin_addr=inet_addr("8.8.8.8")}, 16) = 0\n'
+        '9980  connect(60, {sa_family=AF_INET, sin_port=htons(80), sin_addr=inet_addr("169.254.169.254")}, 16) = -1\n'
+        '9850  connect(7, {sa_family=AF_INET6, sin6_port=htons(37087), sin6_flowinfo=htonl(0), '
+        'inet_pton(AF_INET6, "::ffff:192.0.2.2", &sin6_addr), sin6_scope_id=0}, 28) = -1 EINPROGRESS\n'
+        '9851  connect(7, {sa_family=AF_INET6, sin6_port=htons(37087), sin6_flowinfo=htonl(0), '
+        'inet_pton(AF_INET6, "::ffff:127.0.0.1", &sin6_addr), sin6_scope_id=0}, 28) = 0\n'
+        '9852  connect(3, {sa_family=AF_INET, sin_port=htons(9), sin_addr=inet_addr("127.0.0.1")}, 16) = -1\n'
+        '9853  connect(3, {sa_family=AF_UNIX, sun_path="/tmp/ray/session/sockets/raylet"}, 110) = 0\n')
+    assert [ln.split()[0] for ln in outside_connects(trace)] == ["9775", "9980", "9850"]
+
+
+def test_ray_address_file_is_rays(monkeypatch: pytest.MonkeyPatch) -> None:
+    """ettrack decides before `import ray` whether a local Ray starts, from the file Ray itself looks at."""
+    pytest.importorskip("ray")
+    from ray._common.utils import get_ray_address_file
+
+    from ettrack.eval.ray_runner import ray_address_file
+
+    for env in ({}, {"TMPDIR": "/var/tmp/x"}, {"RAY_TMPDIR": "/srv/raytmp", "TMPDIR": "/var/tmp/x"}):
+        for key in ("TMPDIR", "RAY_TMPDIR"):
+            monkeypatch.delenv(key, raising=False)
+        for key, value in env.items():
+            monkeypatch.setenv(key, value)
+        assert ray_address_file() == Path(get_ray_address_file(None)), env
+
+
+def test_starts_local_ray(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    from ettrack.eval.ray_runner import starts_local_ray
+
+    monkeypatch.setenv("RAY_TMPDIR", str(tmp_path))
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    assert starts_local_ray("local") and starts_local_ray(None)
+    assert not starts_local_ray("auto") and not starts_local_ray("10.0.0.1:6379")
+    monkeypatch.setenv("RAY_ADDRESS", "10.0.0.1:6379")
+    assert not starts_local_ray(None) and starts_local_ray("local")
+    monkeypatch.delenv("RAY_ADDRESS")
+    (tmp_path / "ray").mkdir()
+    (tmp_path / "ray" / "ray_current_cluster").write_text("127.0.0.1:6379")  # what `ray start` leaves
+    assert not starts_local_ray(None)
+
+
+def _placement(node: str, frames: int, seconds: float = 1.0) -> dict:
+    return {"node_id": node, "ip": "10.0.0.1", "hostname": f"host-{node}", "frames": frames, "seconds": seconds}
+
+
+def test_merge_cluster_record() -> None:
+    """Per sequence: this run's placements replace the earlier's, the earlier stand for what was skipped, a local
+    re-track drops its sequence; the per-node counts are recomputed from what is left."""
+    from ettrack.eval.ray_runner import merge_cluster_record
+
+    first = {"address": "a:1", "startup_seconds": 1.0, "nodes": [],
+             "placements": {"ettrack/s1": _placement("n1", 10), "ettrack/s2": _placement("n2", 20)}}
+    first = merge_cluster_record(None, first)
+    assert [(n["node_id"], n["sequences"], n["frames"]) for n in first["nodes"]] == [("n1", 1, 10), ("n2", 1, 20)]
+
+    # a resumed run that found everything done: the earlier record, whole (its address too)
+    nothing = {"address": "b:2", "startup_seconds": 0.5, "nodes": [], "placements": {}}
+    assert merge_cluster_record(first, nothing) == first
+    # --results-only (no Ray at all): kept
+    assert merge_cluster_record(first, None) == first
+
+    # a resumed run that tracked s2 again on node n3 and s3 anew: s1 stays n1's
+    second = {"address": "b:2", "startup_seconds": 0.5, "nodes": [],
+              "placements": {"ettrack/s2": _placement("n3", 20), "ettrack/s3": _placement("n3", 5)}}
+    merged = merge_cluster_record(first, second)
+    assert merged["address"] == "b:2"
+    assert sorted(merged["placements"]) == ["ettrack/s1", "ettrack/s2", "ettrack/s3"]
+    assert [(n["node_id"], n["sequences"], n["frames"], n["trackers"]) for n in merged["nodes"]] == [
+        ("n1", 1, 10, {"ettrack": 1}), ("n3", 2, 25, {"ettrack": 2})]
+
+    # a local run that re-tracked s1: its placement goes; everything local: no record
+    local = merge_cluster_record(merged, None, retracked={"ettrack/s1"})
+    assert sorted(local["placements"]) == ["ettrack/s2", "ettrack/s3"] and len(local["nodes"]) == 1
+    assert merge_cluster_record(merged, None, retracked=set(merged["placements"])) is None
+
+    # an ettrack 0.2 record (no placements): kept while nothing is tracked on a cluster, else replaced
+    old = {"address": "a:1", "nodes": [{"node_id": "n1", "sequences": 2}]}
+    assert merge_cluster_record(old, None) == old and merge_cluster_record(old, nothing) == old
+    assert merge_cluster_record(old, second) == second
+
+
+def test_local_ray_no_traceback_no_outside_connect_resume_keeps_record(demo_export: Path, tmp_path: Path) -> None:
+    """`ettrack-eval --ray local`, then `--ray` alone after one result is lost, each under strace in a network
+    namespace with loopback only and no RAY_* variable set: exit 0, no traceback or "Exception ignored", no
+    connect outside 127.0.0.0/8 in any process (the driver, Ray's daemons, workers), Ray's usage statistics off
+    as its own log says, the node at 127.0.0.1, and the second report's cluster record holding both runs'
+    sequences."""
+    pytest.importorskip("ray")
+    why = namespaces_available()
+    if why:
+        pytest.skip(why)
+    if shutil.which("strace") is None:
+        pytest.skip("strace is not installed (apt-get install strace)")
+    dataset = make_clips(tmp_path / "ds", {"clipA": CLIPS["clipA"], "clipB": CLIPS["clipB"]})
+    results = tmp_path / "RESULTS"
+    root = Path(tempfile.mkdtemp(prefix="ettrack-ns-", dir="/tmp"))  # short: Ray's socket paths live under it
+    ns = Namespace(root).open()
+    try:
+        def run(trace: Path, *ray_args: str) -> subprocess.CompletedProcess:
+            args = [Path(sys.executable).parent / "ettrack-eval", "--onnx", demo_export, "--dataset", dataset,
+                    "--format", "otb", "--results", results, "--no-progress", *ray_args]
+            # RAY_TMPDIR: this test's Ray folder, and no `ray start` record of another cluster on this machine
+            r = ns.run(["strace", "-f", "-qq", "-e", "trace=connect", "-o", trace, *args], timeout=DRIVE_TIMEOUT,
+                       check=False, RAY_TMPDIR=str(root / "t"))
+            assert r.returncode == 0, r.stdout + r.stderr
+            assert "Traceback" not in r.stderr and "Exception ignored" not in r.stderr, r.stderr
+            assert outside_connects(trace) == [], "\n".join(outside_connects(trace))
+            log = (root / "t" / "ray" / "session_latest" / "logs" / "dashboard.log").read_text()
+            assert "Usage reporting is disabled." in log
+            return r
+
+        r = run(tmp_path / "first.txt", "--ray", "local")
+        assert "ettrack: tracked 2 sequence(s)" in r.stderr
+        first = json.loads((results / "summary.json").read_text())["cluster"]
+        assert [(n["ip"], n["sequences"]) for n in first["nodes"]] == [("127.0.0.1", 2)]
+        assert sorted(first["placements"]) == ["ettrack/clipA", "ettrack/clipB"]
+
+        for f in result_files(results / "ettrack", "clipB"):
+            (results / "ettrack" / f).unlink()
+        r = run(tmp_path / "second.txt", "--ray")
+        assert "ettrack: tracked 1 sequence(s)" in r.stderr and "(1 already done, skipped" in r.stderr
+        second = json.loads((results / "summary.json").read_text())["cluster"]
+        assert second["placements"]["ettrack/clipA"] == first["placements"]["ettrack/clipA"]  # the earlier run's
+        assert second["placements"]["ettrack/clipB"]["node_id"] != first["placements"]["ettrack/clipB"]["node_id"]
+        assert sum(n["sequences"] for n in second["nodes"]) == 2 and len(second["nodes"]) == 2
+        assert sum(n["frames"] for n in second["nodes"]) == sum(b - a for a, b in (CLIPS["clipA"], CLIPS["clipB"]))
+    finally:
+        ns.close()  # raises if a process of the local Ray was left running
+        shutil.rmtree(root, ignore_errors=True)
