@@ -100,10 +100,10 @@ def load_clip(path: str | Path, init_box: Sequence[float] | None = None, max_fra
         init_box = read_init_file(gt_file)
     frames = []
     with open_source(str(path)) as src:
-        for i, frame in src:
-            if max_frames is not None and i >= max_frames:
+        for frame in src:
+            if max_frames is not None and frame.index >= max_frames:
                 break
-            frames.append(frame)
+            frames.append(frame.image)
     if len(frames) < 2:
         raise InputError(f"clip {path} has {len(frames)} frame(s): tracking needs at least 2")
     h, w = frames[0].shape[:2]

@@ -16,15 +16,26 @@ from click.testing import CliRunner
 from ettrack.bench import measure as M
 from ettrack.bench.cli import main as bench_main
 from ettrack.common.errors import InputError
+from ettrack.common.geometry import iou
+from ettrack.common.parity import FP32_BOUND
+from ettrack.export.recording import RecordingBackend
 from ettrack.runtime.boxes import read_ground_truth
-from ettrack.runtime.loop import read_image_files, track_clip
+from ettrack.runtime.loop import read_image_files, track_clip, track_lockstep
 from ettrack.runtime.session import GraphPair
 from ettrack.runtime.tracker import Tracker
 
-from .conftest import SHARED
+from .conftest import SHARED, export_copy
 
-FP32_PARITY = 1e-4  # max abs of cls/reg, ONNX fp32 vs PyTorch, on the clip's real crops
-FP32_IOU_MIN = 0.99  # per-frame IoU of the ONNX-fp32 tracker vs the PyTorch-backed tracker
+# ONNX fp32 vs PyTorch parity is held to the project's one bound, FP32_BOUND (ettrack.common.parity: 1e-4 in the
+# network's units, template features, cls logits, reg / stride; derived there from float32's rounding, measured
+# 9e-6 on the Intel Xeon, 1.3e-5 on the AMD EPYC Zen 3). Reg stays in pixels in the report.
+# Per-frame IoU of the ONNX-fp32 tracker vs the PyTorch-backed tracker over the quick bench's 16 frames of the
+# bundled clip. Derivation: each update's outputs differ by <= FP32_BOUND, so reg by <= 1e-4 * 16 = 1.6e-3 search
+# px; the first box (44 x 36 px) gives a 256 crop of s_x = 161 frame px (0.63 frame px per crop px), so each box
+# side moves by <= 1e-3 frame px, 1 - IoU <= 2e-3 / 44 + 2e-3 / 36 ~ 1e-4 per update, <= 1.5e-3 after 15 updates
+# if every difference added up. 0.99 leaves ~6x for the penalties and the smoothing that turn a reg difference into
+# a box difference; a peak flip (two score peaks within 1e-4 logits) is what it would catch.
+FP32_IOU_MIN = 0.99
 
 
 def _few_frames(bundled_clip: Path, dest: Path, count: int, gt_lines: list[str] | None) -> Path:
@@ -105,6 +116,83 @@ def test_track_interleaved_is_round_robin_and_tracks_as_alone(demo_export, bundl
         assert len(run.timings) == 5 and run.timings[0] is None and run.timings[1].network_s > 0
 
 
+def test_lockstep_teacher_forcing_is_one_update_from_the_teacher(demo_export, bundled_clip):
+    """track_lockstep (the bench, the int8 checks and the int8 study) gives the figures their definitions give.
+
+    Free-running trackers in lockstep track as they do alone; a forced tracker's box on frame i is one update
+    from the teacher's state after frame i - 1, computed here by hand. The candidate is a real, different
+    tracker: the same graphs with every target on the 288 search crop instead of the 256 one.
+    """
+    from ettrack.bench.int8_study import lockstep_tracking
+    from ettrack.export.int8 import compare_trackers
+
+    clip = M.load_clip(bundled_clip, max_frames=8)
+    frames, box = clip.frames, clip.init_box
+    graphs = GraphPair.load(demo_export, precision="fp32")
+    other = RecordingBackend(graphs, force_size=graphs.params.small_search_size)
+    other.recording = False
+    ref_alone = track_clip(Tracker(backend=graphs), frames, [box]).first_target
+    free_alone = track_clip(Tracker(backend=other), frames, [box]).first_target
+    teacher, forced = Tracker(backend=graphs), Tracker(backend=other)
+    teacher.init(frames[0], box)
+    forced.init(frames[0], box)
+    step_by_hand = [box]
+    for f in frames[1:]:
+        forced.set_state(teacher.state())
+        step_by_hand.append(forced.update(f).box)
+        teacher.update(f)
+    step_by_hand = np.array(step_by_hand, dtype=np.float64)
+
+    runs = track_lockstep([Tracker(backend=graphs), Tracker(backend=other), Tracker(backend=other)], frames, [box],
+                          teacher=0, forced=[2])
+    np.testing.assert_array_equal(runs[0].first_target, ref_alone)
+    np.testing.assert_array_equal(runs[1].first_target, free_alone)
+    np.testing.assert_array_equal(runs[2].first_target, step_by_hand)
+    want_free, want_step = iou(free_alone[1:], ref_alone[1:]), iou(step_by_hand[1:], ref_alone[1:])
+    assert not np.array_equal(want_free, want_step)  # teacher forcing changes the figures on this pair
+
+    r = compare_trackers(graphs, other, iter(frames), box)  # the int8 checks (frames read once, as from a video)
+    np.testing.assert_array_equal(r["free"], want_free)
+    np.testing.assert_array_equal(r["step"], want_step)
+    study = lockstep_tracking({"fp32": graphs, "other": other}, frames, box)
+    # the reference against itself: identical boxes, IoU 1 up to float64's rounding of inter / union (~1e-16)
+    assert study["fp32"]["mean_iou"] == pytest.approx(1.0, abs=1e-12)
+    assert study["other"]["mean_iou"] == float(want_free.mean())
+    assert study["other"]["step_mean_iou"] == float(want_step.mean())
+    assert study["other"]["step_min_iou"] == float(want_step.min())
+    with pytest.raises(ValueError, match="teacher"):
+        track_lockstep([Tracker(backend=graphs), Tracker(backend=other)], frames, [box], forced=[1])
+
+
+def test_parity_is_in_the_network_units(demo_export, bundled_clip):
+    """bench parity: zero against itself; a real difference is held in the network's units, reg shown in px."""
+    clip = M.load_clip(bundled_clip, max_frames=4)
+    graphs = GraphPair.load(demo_export, precision="fp32")
+    rec = RecordingBackend(graphs)
+    track_clip(Tracker(backend=rec), clip.frames, [clip.init_box])
+    same = M.parity(graphs, graphs, rec)
+    assert same["max_abs"] == 0.0 and same["cls_max_abs"] == 0.0 and same["search_crops"] == 3
+
+    class Shifted:
+        """The same graphs with 0.5 px added to reg: 0.5 / 16 = 0.03125 in the network's units."""
+
+        params, color = graphs.params, graphs.color
+
+        def template_features(self, crops):
+            return graphs.template_features(crops)
+
+        def search_maps(self, features, crops):
+            c, r = graphs.search_maps(features, crops)
+            return c, r + np.float32(0.5)
+
+    shifted = M.parity(Shifted(), graphs, rec)
+    # r + 0.5 is rounded to float32: reg values below 128 px have an ulp <= 7.6e-6 (half the ulp at 128), so the
+    # shift comes out as 0.5 within that
+    half_ulp = float(np.spacing(np.float32(128.0))) / 2
+    assert shifted["reg_max_abs"] == pytest.approx(0.5, abs=half_ulp) and shifted["cls_max_abs"] == 0.0
+    assert shifted["max_abs"] == pytest.approx(0.5 / 16, abs=half_ulp / 16)
+
+
 def _check_spread(stats: dict) -> None:
     assert stats["n"] > 0 and stats["p10_ms"] <= stats["median_ms"] <= stats["p90_ms"]
 
@@ -115,8 +203,9 @@ def test_quick_bench_with_pytorch_rows(demo_export, bundled_clip, tmp_path):
     from ettrack.model import DEMO_WEIGHTS
 
     out_json, out_md = tmp_path / "b.json", tmp_path / "b.md"
+    onnx_dir = export_copy(demo_export, tmp_path / "e")  # a backend's first use may record its check there
     result = CliRunner().invoke(bench_main, [
-        "--onnx", str(demo_export), "--checkpoint", str(DEMO_WEIGHTS), "--clip", str(bundled_clip),
+        "--onnx", str(onnx_dir), "--checkpoint", str(DEMO_WEIGHTS), "--clip", str(bundled_clip),
         "--quick", "--json", str(out_json), "--markdown", str(out_md), "--soak", "20",
     ])
     assert result.exit_code == 0, result.output
@@ -130,8 +219,12 @@ def test_quick_bench_with_pytorch_rows(demo_export, bundled_clip, tmp_path):
             _check_spread(stats)
         assert set(row["multi_target"]) == {"1", "4"} and set(row["multi_target_frame"]) == {"1", "4"}
         if row["variant"] == "onnx-fp32":
-            assert row["parity"]["cls_max_abs"] <= FP32_PARITY and row["parity"]["reg_max_abs"] <= FP32_PARITY
-            assert row["parity"]["iou_min"] >= FP32_IOU_MIN
+            par = row["parity"]
+            assert par["max_abs"] <= FP32_BOUND, par  # network units: reg / 16
+            assert par["units"] == "template features, cls logits, reg / 16 (reg_max_abs in search px)"
+            assert par["max_abs"] == max(par["template_features_max_abs"], par["cls_max_abs"], par["reg_max_abs"] / 16)
+            assert par["template_crops"] == 1 and par["search_crops"] == 12
+            assert par["iou_min"] >= FP32_IOU_MIN
             assert row["roofline"]["multiple"] > 0
     assert data["machine"]["versions"]["onnxruntime"]
     assert "onnx-fp32 / pytorch-eager track FPS (best threads each)" in data["ratios"]
@@ -172,7 +265,7 @@ def test_bench_video_with_bbox(demo_export, bundled_clip, tmp_path):
     assert result.exit_code == 0, result.output
     data = json.loads((tmp_path / "v.json").read_text())
     assert data["clip"]["name"] == "clip" and data["clip"]["frames"] == 6
-    np.testing.assert_allclose(data["clip"]["init_box"], box, atol=1e-4)
+    assert data["clip"]["init_box"] == [float(v) for v in box]  # "228,102,44,36" is exact in text and float
     assert [r["variant"] for r in data["rows"]] == ["onnx-fp32"]
 
 
@@ -214,8 +307,8 @@ def test_bench_peers_when_available(demo_export, bundled_clip, tmp_path):
     if not (peers / "nanotrack_backbone_sim.onnx").exists():
         pytest.skip("peer models not available")
     result = CliRunner().invoke(bench_main, [
-        "--onnx", str(demo_export), "--clip", str(bundled_clip), "--quick", "--threads", "1",
-        "--peer", f"nanotrack={peers}", "--peer", f"vittrack={peers / 'object_tracking_vittrack_2023sep.onnx'}",
+        "--onnx", str(export_copy(demo_export, tmp_path / "e")), "--clip", str(bundled_clip), "--quick",
+        "--threads", "1", "--peer", f"nanotrack={peers}", "--peer", f"vittrack={peers / 'object_tracking_vittrack_2023sep.onnx'}",
         "--json", str(tmp_path / "p.json"),
     ])
     assert result.exit_code == 0, result.output

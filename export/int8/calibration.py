@@ -120,10 +120,10 @@ class CalibrationSource:
         source, box = self.open()
         frames: list[np.ndarray] = []
         with source:
-            for index, frame in source:
-                if self.max_frames is not None and index >= self.max_frames:
+            for frame in source:
+                if self.max_frames is not None and frame.index >= self.max_frames:
                     break
-                frames.append(frame)
+                frames.append(frame.image)
         return frames, box
 
 
@@ -199,7 +199,7 @@ def collect_calibration(
                     rec.recording = index % frame_step == 0
 
                 # a clip whose decoding breaks part-way is used up to there
-                n = sum(1 for _ in track_sequence(Tracker(backend=rec), (f for _, f in frames), [init_box],
+                n = sum(1 for _ in track_sequence(Tracker(backend=rec), frames.images(), [init_box],
                                                   max_frames=source.max_frames, before_update=record_every_kth))
             if n < 2:
                 raise CalibrationError(

@@ -89,7 +89,7 @@ def tracking_agreement(reference: Backend, candidate: Backend, sources: Sequence
     for source in sources:
         frames, box = source.open()
         with frames:
-            r = compare_trackers(reference, candidate, (f for _, f in frames), box, max_frames=source.max_frames)
+            r = compare_trackers(reference, candidate, frames.images(), box, max_frames=source.max_frames)
         free.append(r["free"])
         step.append(r["step"])
         per_source.append({"source": source.label, "frames": int(r["free"].size + 1),
