@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+import math
+from dataclasses import asdict, dataclass, fields
 
 
 @dataclass(frozen=True)
@@ -37,33 +38,84 @@ IMAGENET_MEAN_RGB: tuple[float, float, float] = (0.485, 0.456, 0.406)
 IMAGENET_STD_RGB: tuple[float, float, float] = (0.229, 0.224, 0.225)
 
 
+#: The numbers read off a search crop's score map that the lost-target status can threshold
+#: (``ettrack.runtime.redetect.peak_measures``): the sigmoid score at the tracker's cell, the raw logit there,
+#: the map's largest logit, its margin over the map's mean, the logit map's peak-to-sidelobe ratio, and the
+#: largest value, margin and PSR of the map the tracker picks from (after the cosine window and size penalty).
+STATUS_QUANTITIES: tuple[str, ...] = ("score", "logit", "max_logit", "margin", "psr", "p_max", "p_margin", "p_psr")
+#: Quantities bounded to [0, 1], whose thresholds must lie there too.
+BOUNDED_QUANTITIES: tuple[str, ...] = ("score", "p_max")
+
+
 @dataclass(frozen=True)
 class StatusParams:
-    """Thresholds of the lost-target signal (``ettrack.runtime.status``): two score levels and a frame count.
+    """Thresholds of the lost-target signal (``ettrack.runtime.status``): two levels, a frame count, a quantity.
 
-    A target becomes ``lost`` once its score stays below ``lost_below`` for
-    ``frames`` updates in a row, and is ``tracking`` again only after it stays
-    at or above ``track_above`` for ``frames`` updates; ``uncertain`` is
+    A target becomes ``lost`` once its ``quantity`` stays below ``lost_below``
+    for ``frames`` updates in a row, and is ``tracking`` again only after it
+    stays at or above ``track_above`` for ``frames`` updates; ``uncertain`` is
     reported after ``frames`` updates below ``track_above`` that are not (yet)
     a loss. The gap between the levels and the run length are what keep one
-    bad frame from flipping the status. The scores a network gives an absent
-    target depend on its weights, so these defaults (measured on the demo
-    weights: docs/live.md, "Lost-target signal") must be re-measured for
-    other weights.
+    bad frame from flipping the status. ``quantity`` is one of
+    :data:`STATUS_QUANTITIES`; ``"score"`` is the sigmoid score reported
+    with every box (0.2's rule, thresholds 0.85 / 0.95).
+
+    The defaults are the demo weights' (an export's manifest may record its
+    own, ``"status"``): the quantity that separated absent from present frames
+    best, with levels read off the same measurement (docs/redetect.md,
+    "Which number knows the target is gone": scripts/measure_absence_score.py,
+    absence clips seeds 5000-5009 of both kinds). Other weights give absent
+    targets other values: measure again for them.
     """
 
     lost_below: float = 0.85
     track_above: float = 0.95
     frames: int = 3
+    quantity: str = "score"
 
     def __post_init__(self) -> None:
-        if not (0.0 <= self.lost_below <= self.track_above <= 1.0):
+        if self.quantity not in STATUS_QUANTITIES:
+            raise ValueError(f"status quantity {self.quantity!r} is not one of: {', '.join(STATUS_QUANTITIES)}")
+        lo, hi = float(self.lost_below), float(self.track_above)
+        bounded = self.quantity in BOUNDED_QUANTITIES
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi and (not bounded or (0.0 <= lo and hi <= 1.0))):
+            rule = "0 <= lost_below <= track_above <= 1" if bounded else "finite lost_below <= track_above"
             raise ValueError(
-                f"status thresholds need 0 <= lost_below <= track_above <= 1, "
+                f"status thresholds for {self.quantity!r} need {rule}, "
                 f"got lost_below={self.lost_below}, track_above={self.track_above}"
             )
         if int(self.frames) != self.frames or self.frames < 1:
             raise ValueError(f"status frames must be a whole number >= 1, got {self.frames}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "StatusParams":
+        """From :meth:`to_dict`'s keys (an export manifest's ``"status"``); unknown keys are an error."""
+        unknown = sorted(set(d) - {f.name for f in fields(cls)})
+        if unknown:
+            raise ValueError(f"unknown status parameter {unknown[0]!r}")
+        return cls(**d)
+
+
+@dataclass(frozen=True)
+class RedetectParams:
+    """Re-detection of a lost target (``Tracker.from_export(..., redetect=RedetectParams())``).
+
+    While a target is ``lost``, ``budget`` search crops per frame, at the
+    target's last scale, tiled over the frame (``ettrack.runtime.redetect``),
+    go through the search graph as one batch beside the local search. A tile
+    holds a crop's central half, so a frame of W x H takes about
+    ceil(2W / side) * ceil(2H / side) tiles: ``budget`` sets how many frames
+    one sweep over it takes, and the FPS while lost (docs/redetect.md).
+    """
+
+    budget: int = 1
+
+    def __post_init__(self) -> None:
+        if int(self.budget) != self.budget or self.budget < 1:
+            raise ValueError(f"redetect budget must be a whole number >= 1, got {self.budget}")
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -22,7 +22,11 @@ played in real time): ``"stream_frame"`` (the frame's index in the stream,
 dropped frames counted), ``"captured_at"`` (when it was read, seconds since
 the epoch) and ``"latency_ms"`` (from capture to the result). A crash leaves
 a valid prefix of complete lines. Non-finite numbers are written as ``null``
-(plain JSON has no NaN).
+(plain JSON has no NaN). With re-detection on (``--redetect``) every record
+also has :func:`redetect_record`'s keys: ``"reacquired"`` (per target, True
+on the frame the tracker jumped to a re-detected target) and ``"searched"``
+(per target, the crops ``[x, y, w, h]`` searched beyond the local window on
+that frame; ``[]`` while tracking).
 
 Opening an output creates missing parent folders; failure to create or open
 raises :class:`~ettrack.common.errors.InputError` naming the path.
@@ -48,6 +52,7 @@ __all__ = [
     "VideoWriter",
     "draw_boxes",
     "format_box_line",
+    "redetect_record",
     "COLORS",
     "LOST_COLOR",
     "VIDEO_FOURCC",
@@ -164,6 +169,14 @@ class BoxWriter(_TextWriter):
 def _num(v: Any, digits: int) -> float | None:
     f = float(v)
     return round(f, digits) if math.isfinite(f) else None
+
+
+def redetect_record(results: Sequence[Any]) -> dict[str, Any]:
+    """The JSON record's re-detection keys for one frame's ``TrackResult`` s (module docstring), rounded like boxes."""
+    return {
+        "reacquired": [bool(getattr(r, "reacquired", False)) for r in results],
+        "searched": [[[_num(v, 4) for v in b] for b in getattr(r, "searched", ())] for r in results],
+    }
 
 
 class JsonlWriter(_TextWriter):

@@ -1,10 +1,13 @@
-"""The lost-target signal: a status per target and frame, ``tracking``, ``uncertain`` or ``lost``, from its score.
+"""The lost-target signal: a status per target and frame, ``tracking``, ``uncertain`` or ``lost``, from one number.
 
 Siamese trackers always return a box, and a score that can stay high after
 the target has gone (the peak of the response map moves to whatever looks
 most like the template). An application needs a yes/no it can act on (stop
 steering, re-detect), and one noisy frame must not flip it. So the status is
-a Schmitt trigger over the score with a run length (``StatusParams``):
+a Schmitt trigger with a run length (``StatusParams``) over one number per
+update, the quantity ``StatusParams.quantity`` names (the reported score, the
+raw logit or a peak-shape measure: ``ettrack.runtime.redetect``; the tracker
+reports it as ``TrackResult.confidence``), called "the score" below:
 
 * ``lost`` after ``frames`` updates in a row with a score below ``lost_below``;
 * back to ``tracking`` only after ``frames`` updates in a row at or above
@@ -15,7 +18,7 @@ a Schmitt trigger over the score with a run length (``StatusParams``):
 A non-finite score counts as below both levels. The init frame is
 ``tracking`` (the user gave the box). The status is reported only: boxes,
 scores and the tracker's state are untouched, so tracking stays exact to the
-reference. :func:`status_sequence` applies the same rule to stored scores,
+reference (re-detection, opt-in, is what acts on it). :func:`status_sequence` applies the same rule to stored values,
 which is how ``ettrack-eval`` and the threshold measurement score it
 without tracking again.
 """

@@ -25,15 +25,16 @@ from typing import TypeVar
 
 import numpy as np
 
-from ettrack.common.errors import InputError
-from ettrack.common.params import StatusParams, TrackerParams
+from ettrack.common.errors import InputError, ModelFileError
+from ettrack.common.params import RedetectParams, StatusParams, TrackerParams
 
+from . import redetect as rd
 from . import track_math as tm
 from .boxes import validate_box
 from .crop import channel_means, crop_batch
 from .session import Backend, SessionConfig, load_backend
 from .sources import to_bgr
-from .status import TRACKING, TargetStatuses
+from .status import LOST, TRACKING, TargetStatuses
 
 
 @dataclass(frozen=True)
@@ -47,16 +48,25 @@ class StepTiming:
 
 @dataclass(frozen=True)
 class TrackResult:
-    """One target's outcome for one frame: box (x, y, w, h) in pixels, confidence in [0, 1] and status.
+    """One target's outcome for one frame: box (x, y, w, h) in pixels, score in [0, 1] and status.
 
+    ``score`` is the reference tracker's (the sigmoid at its chosen cell).
     ``status`` is the lost-target signal (:mod:`.status`): ``"tracking"``,
-    ``"uncertain"`` or ``"lost"``, from the score with hysteresis. It is only
-    reported; the box is the reference tracker's whatever the status.
+    ``"uncertain"`` or ``"lost"``, from ``confidence`` with hysteresis;
+    ``confidence`` is the number the status reads, the measure
+    ``StatusParams.quantity`` names (:mod:`.redetect`). Without re-detection
+    the box is the reference tracker's whatever the status. With it
+    (``redetect=``), ``searched`` lists the crops (x, y, w, h, frame px)
+    searched beyond the local window this frame, and ``reacquired`` is True
+    on the frame the tracker jumped to a re-detected target.
     """
 
     box: tuple[float, float, float, float]
     score: float
     status: str = TRACKING
+    confidence: float = float("nan")
+    reacquired: bool = False
+    searched: tuple[tuple[float, float, float, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -70,6 +80,32 @@ class TargetState:
 
     centers: np.ndarray
     sizes: np.ndarray
+
+
+@dataclass
+class _Search:
+    """A lost target's search: the next tile to scan, and the candidate being confirmed (None: none yet)."""
+
+    cursor: int = 0
+    center: np.ndarray | None = None
+    size: np.ndarray | None = None
+
+
+def export_status(backend: Backend) -> StatusParams:
+    """The status thresholds an export records (its manifest's ``"status"``), else :class:`StatusParams`' defaults.
+
+    The quantity an absent target drives down and its levels depend on the
+    weights, so an export may carry those measured for its own
+    (docs/redetect.md); a backend without a manifest gets the defaults.
+    """
+    manifest = getattr(backend, "manifest", None)
+    recorded = getattr(manifest, "raw", {}).get("status") if manifest is not None else None
+    if recorded is None:
+        return StatusParams()
+    try:
+        return StatusParams.from_dict(dict(recorded))
+    except (TypeError, ValueError) as e:
+        raise ModelFileError(f"the export's manifest records invalid status thresholds: {e}") from None
 
 
 def prepare_frame(frame: np.ndarray) -> np.ndarray:
@@ -145,7 +181,8 @@ _T = TypeVar("_T", bound="_FromExport")
 class _FromExport:
     """The one way to open an export, :meth:`from_export`, shared by :class:`Tracker` and :class:`MultiTracker`."""
 
-    def __init__(self, backend: Backend, /, *, color: str = "bgr", status: StatusParams | None = None) -> None:
+    def __init__(self, backend: Backend, /, *, color: str = "bgr", status: StatusParams | None = None,
+                 redetect: RedetectParams | bool | None = None) -> None:
         raise NotImplementedError
 
     @classmethod
@@ -160,6 +197,7 @@ class _FromExport:
         color: str = "bgr",
         status: StatusParams | None = None,
         notify: Callable[[str], None] | None = None,
+        redetect: RedetectParams | bool | None = None,
     ) -> _T:
         """A tracker on the ``ettrack-export`` folder ``onnx_dir``, opened by :func:`~.session.load_backend`.
 
@@ -171,12 +209,16 @@ class _FromExport:
         against it the first time it runs (``notify`` gets that step's
         one-line messages); ``False`` skips it. ``color``: the channel order
         of the frames you pass, ``"bgr"`` (OpenCV's) or ``"rgb"``. ``status``:
-        the lost-target thresholds (:class:`~ettrack.common.params.StatusParams`).
+        the lost-target thresholds (:class:`~ettrack.common.params.StatusParams`;
+        ``None``: those the export's manifest records, else the defaults).
+        ``redetect``: search for a lost target beyond the local window
+        (:class:`~ettrack.common.params.RedetectParams`, ``True`` for its
+        defaults; off by default, so the boxes are the reference tracker's).
         The tracker constants are not an argument: they are the export's own
         (:attr:`params`).
         """
         loaded = load_backend(onnx_dir, backend, precision, threads=threads, verify=verify, notify=notify)
-        return cls(loaded, color=color, status=status)
+        return cls(loaded, color=color, status=status, redetect=redetect)
 
 
 class MultiTracker(_FromExport):
@@ -191,7 +233,8 @@ class MultiTracker(_FromExport):
     """
 
     def __init__(self, backend: Backend | None = None, /, *args, color: str = "bgr",
-                 status: StatusParams | None = None, **kwargs) -> None:
+                 status: StatusParams | None = None, redetect: RedetectParams | bool | None = None,
+                 **kwargs) -> None:
         backend, color, status = _constructor_args("MultiTracker", backend, args, kwargs, color, status)
         if color not in ("bgr", "rgb"):
             raise ValueError(f"color must be 'bgr' or 'rgb', got {color!r}")
@@ -208,8 +251,12 @@ class MultiTracker(_FromExport):
         self._geometry: dict[int, tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]] = {}
         self.last_timing: StepTiming | None = None
         # The lost-target signal's thresholds (tracker parameters) and each target's hysteresis state.
-        self.status_params = status or StatusParams()
+        self.status_params = status or export_status(backend)
         self._status = TargetStatuses(self.status_params)
+        self.redetect_params: RedetectParams | None = (
+            RedetectParams() if redetect is True else (redetect or None))
+        self._lost_search: dict[int, _Search] = {}  # per lost target: the scan's cursor and a pending candidate
+        self.last_results: list[TrackResult] = []
 
     @property
     def params(self) -> TrackerParams:
@@ -261,6 +308,17 @@ class MultiTracker(_FromExport):
         self._features = self.backend.template_features(self._to_graph_order(crops))
         self._center, self._size, self._frame_wh = center, size, (w, h)
         self._status.reset(len(checked))
+        self._lost_search = {}
+
+    def _values(self, cls_: np.ndarray, reg: np.ndarray, size: np.ndarray, scale: np.ndarray, window: np.ndarray,
+                grid: tuple[np.ndarray, np.ndarray], peak_rc: np.ndarray | None, score: np.ndarray) -> np.ndarray:
+        """The status quantity (``StatusParams.quantity``) of K crops; ``peak_rc`` None: no chosen cell (a scan)."""
+        q = self.status_params.quantity
+        if q == "score" and peak_rc is not None:
+            return np.asarray(score, dtype=np.float64)
+        pscore = rd.penalised_map(cls_, reg, size, scale, window, grid, self.params) if q.startswith("p_") else None
+        idx = None if peak_rc is None else peak_rc[:, 0] * window.shape[1] + peak_rc[:, 1]
+        return rd.measure(q, cls_, pscore, idx)
 
     def update(self, frame: np.ndarray) -> list[TrackResult]:
         """Track every target into ``frame``; returns one :class:`TrackResult` per target, in init order."""
@@ -271,6 +329,7 @@ class MultiTracker(_FromExport):
         h, w = frame.shape[:2]
         p = self.params
         scores = np.zeros(self.num_targets)
+        values = np.zeros(self.num_targets)
         crop_s = net_s = post_s = 0.0
         for instance in np.unique(self._instance):
             idx = np.flatnonzero(self._instance == instance)
@@ -283,17 +342,102 @@ class MultiTracker(_FromExport):
             window, grid = self._window_and_grid(instance)
             step = tm.track_step(cls_, reg, self._center[idx], self._size[idx], scale, window, grid,
                                  instance, (w, h), p)
-            center, size, score, _valid = tm.hold_invalid(self._center[idx], self._size[idx], step)
+            center, size, score, valid = tm.hold_invalid(self._center[idx], self._size[idx], step)
+            v = self._values(cls_, reg, self._size[idx], scale, window, grid, step.peak_rc, score)
+            values[idx] = np.where(valid, v, np.nan)
             self._center[idx], self._size[idx], scores[idx] = center, size, score
             t3 = time.perf_counter()
             crop_s, net_s, post_s = crop_s + (t1 - t0), net_s + (t2 - t1), post_s + (t3 - t2)
             t0 = t3
+        searched: dict[int, list[tuple[float, float, float, float]]] = {}
+        if self.redetect_params is not None and LOST in self._status.statuses:
+            timing = self._search_lost(frame, values, searched)
+            crop_s, net_s = crop_s + timing[0], net_s + timing[1]
+            t0 = time.perf_counter()
+        statuses = self._status.update(values.tolist())
+        reacquired = set()
+        for i in list(self._lost_search):
+            pending = self._lost_search[i]
+            if statuses[i] == LOST:
+                continue
+            if pending.center is not None and statuses[i] == TRACKING:  # the hysteresis accepted the candidate
+                self._center[i], self._size[i] = pending.center, pending.size
+                reacquired.add(i)
+            del self._lost_search[i]
         boxes = tm.report_box(self._center, self._size)
-        statuses = self._status.update(scores.tolist())
-        results = [TrackResult(tuple(float(v) for v in b), float(s), st)
-                   for b, s, st in zip(boxes, scores, statuses, strict=True)]
+        results = [TrackResult(tuple(float(v) for v in b), float(s), st, float(c), i in reacquired,
+                               tuple(searched.get(i, ())))
+                   for i, (b, s, st, c) in enumerate(zip(boxes, scores, statuses, values, strict=True))]
         self.last_timing = StepTiming(pre_s=crop_s, network_s=net_s, post_s=post_s + time.perf_counter() - t0)
+        self.last_results = results
         return results
+
+    def _search_lost(self, frame: np.ndarray, values: np.ndarray,
+                     searched: dict[int, list[tuple[float, float, float, float]]]) -> tuple[float, float]:
+        """Search for every lost target beyond its window (docs/redetect.md); (crop, network) seconds spent.
+
+        A target with a pending candidate tracks the candidate with one crop
+        centred on it (the reference step, from the candidate's centre); one
+        without scans ``budget`` tiles at its last scale and takes the best
+        peak. A candidate whose quantity reaches ``track_above`` replaces
+        the local value in ``values`` (what the status reads this frame);
+        one below it is dropped. It is accepted by :meth:`update` once the
+        status says ``tracking`` (``frames`` such updates in a row).
+        """
+        assert self.redetect_params is not None and self._frame_wh is not None
+        p, budget = self.params, self.redetect_params.budget
+        hi = self.status_params.track_above
+        lost = [i for i, st in enumerate(self._status.statuses) if st == LOST]
+        crop_s = net_s = 0.0
+        for instance in sorted({int(self._instance[i]) for i in lost}):
+            t0 = time.perf_counter()
+            group = [i for i in lost if self._instance[i] == instance]
+            owners, centers, sides, scales = [], [], [], []
+            for i in group:
+                search = self._lost_search.setdefault(i, _Search())
+                scale, side = tm.search_geometry(self._size[i:i + 1], p, instance)
+                if search.center is not None:
+                    at = search.center[None, :]
+                else:
+                    tiles = rd.tile_centers(self._frame_wh, float(side[0]))
+                    take, search.cursor = rd.scan_order(len(tiles), budget, search.cursor)
+                    at = tiles[take]
+                owners += [i] * len(at)
+                centers.append(at)
+                sides.append(np.repeat(side, len(at)))
+                scales.append(np.repeat(scale, len(at)))
+            c_all, s_all, sc_all = np.concatenate(centers), np.concatenate(sides), np.concatenate(scales)
+            own = np.asarray(owners)
+            crops = self._to_graph_order(crop_batch(frame, c_all, s_all, instance, self._pad))
+            t1 = time.perf_counter()
+            cls_, reg = self.backend.search_maps(self._features[own], crops)
+            t2 = time.perf_counter()
+            crop_s, net_s = crop_s + (t1 - t0), net_s + (t2 - t1)
+            window, grid = self._window_and_grid(instance)
+            for i in group:
+                j = np.flatnonzero(own == i)
+                search = self._lost_search[i]
+                searched[i] = [(float(c[0] - sd / 2), float(c[1] - sd / 2), float(sd), float(sd))
+                               for c, sd in zip(c_all[j], s_all[j], strict=True)]
+                if search.center is not None:  # follow the candidate with the reference's own step
+                    size = search.size[None, :]
+                    step = tm.track_step(cls_[j], reg[j], search.center[None, :], size, sc_all[j], window, grid,
+                                         instance, self._frame_wh, p)
+                    v = self._values(cls_[j], reg[j], size, sc_all[j], window, grid, step.peak_rc, step.score)[0]
+                    ok = bool(np.isfinite(v) and v >= hi and np.isfinite(step.center).all()
+                              and np.isfinite(step.size).all())
+                    if ok:
+                        search.center, search.size, values[i] = step.center[0], step.size[0], v
+                    else:
+                        search.center = search.size = None
+                    continue
+                v = self._values(cls_[j], reg[j], np.repeat(self._size[i:i + 1], len(j), axis=0), sc_all[j], window,
+                                 grid, None, np.zeros(len(j)))
+                best = rd.best_candidate(v, rd.peak_center(cls_[j], reg[j], c_all[j], sc_all[j], grid, instance))
+                if best is not None and best.value >= hi:
+                    search.center, search.size = np.array(best.center), self._size[i].copy()
+                    values[i] = best.value
+        return crop_s, net_s
 
     def state(self) -> TargetState:
         """A copy of the targets' centres and sizes (after the last ``init``/``update``)."""
@@ -332,9 +476,10 @@ class Tracker(_FromExport):
     """
 
     def __init__(self, backend: Backend | None = None, /, *args, color: str = "bgr",
-                 status: StatusParams | None = None, **kwargs) -> None:
+                 status: StatusParams | None = None, redetect: RedetectParams | bool | None = None,
+                 **kwargs) -> None:
         backend, color, status = _constructor_args("Tracker", backend, args, kwargs, color, status)
-        self._multi = MultiTracker(backend, color=color, status=status)
+        self._multi = MultiTracker(backend, color=color, status=status, redetect=redetect)
 
     @property
     def backend(self) -> Backend:
@@ -359,6 +504,11 @@ class Tracker(_FromExport):
     def status_params(self) -> StatusParams:
         """The lost-target signal's thresholds (:class:`~ettrack.common.params.StatusParams`)."""
         return self._multi.status_params
+
+    @property
+    def redetect_params(self) -> RedetectParams | None:
+        """Re-detection's settings, or None when it is off (the default)."""
+        return self._multi.redetect_params
 
     def init(self, frame: np.ndarray, box: Sequence[float]) -> None:
         self._multi.init(frame, [box])

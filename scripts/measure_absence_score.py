@@ -1,0 +1,126 @@
+"""Which number read off the score map tells an absent target from a present one: AUROC per peak measure.
+
+Writes ``COUNT`` generated absence clips of each kind (seeds FIRST..FIRST+COUNT-1,
+``ettrack.train.synthetic.write_absence_clips``), tracks them with the real
+tracker on the export given, records on every update the search graph's
+maps for the crop the tracker actually took, and scores each of
+``ettrack.runtime.redetect.MEASURES`` as an absence detector (AUROC: a low
+value means absent; frame 0 left out). Prints a markdown table and writes
+``OUT/measures.json`` (per clip and frame) for threshold choices without
+tracking again (``--measures``). docs/redetect.md has the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+from pathlib import Path
+
+import numpy as np
+
+from ettrack.common.util import write_atomic
+from ettrack.runtime import redetect as rd
+from ettrack.runtime import track_math as tm
+
+
+class Recording:
+    """The backend, passed through, keeping each search call's (cls, reg): what the tracker saw."""
+
+    def __init__(self, backend) -> None:
+        self.backend, self.params, self.color, self.calls = backend, backend.params, backend.color, []
+
+    def template_features(self, crops):
+        return self.backend.template_features(crops)
+
+    def search_maps(self, features, crops):
+        cls_, reg = self.backend.search_maps(features, crops)
+        self.calls.append((np.array(cls_), np.array(reg), crops.shape[1]))
+        return cls_, reg
+
+
+def auroc(present: np.ndarray, absent: np.ndarray) -> float:
+    """P(a present frame's value > an absent one's), ties half (Mann-Whitney); 0.5 is chance."""
+    v = np.concatenate([present, absent])
+    v = np.where(np.isfinite(v), v, -np.inf)
+    order = np.argsort(v, kind="mergesort")
+    ranks = np.empty(len(v))
+    sv = v[order]
+    i = 0
+    while i < len(v):  # average ranks over ties
+        j = i
+        while j + 1 < len(v) and sv[j + 1] == sv[i]:
+            j += 1
+        ranks[order[i:j + 1]] = (i + j) / 2 + 1
+        i = j + 1
+    n1, n0 = len(present), len(absent)
+    return float((ranks[:n1].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))
+
+
+def track(out: Path, onnx: Path, count: int, first_seed: int, frames: int, threads: int) -> dict:
+    from ettrack.eval.datasets import load_dataset
+    from ettrack.runtime.loop import read_image_files
+    from ettrack.runtime.session import load_backend
+    from ettrack.runtime.tracker import Tracker
+    from ettrack.train.synthetic import write_absence_clips
+
+    write_absence_clips(out, count, first_seed, frames=frames)
+    rec = Recording(load_backend(onnx, threads=threads))
+    tracker = Tracker(rec)
+    p = rec.params
+    result = {}
+    for seq in load_dataset(out, "lasot"):
+        values: dict[str, list[float]] = {m: [float("nan")] for m in rd.MEASURES}
+        for i, frame in enumerate(read_image_files(seq.frames)):
+            if i == 0:
+                tracker.init(frame, seq.init_box)
+                continue
+            state = tracker.state()
+            rec.calls.clear()
+            r = tracker.update(frame)
+            (cls_, reg, instance), = rec.calls
+            scale, _ = tm.search_geometry(state.sizes, p, instance)
+            window, grid = tm.hann_window(p.score_size(instance)), tm.score_grid(p.score_size(instance), instance,
+                                                                                  p.stride)
+            ps = rd.penalised_map(cls_, reg, state.sizes, scale, window, grid, p)
+            m = rd.peak_measures(cls_, ps)
+            if abs(float(m["score"][0]) - r.score) > 1e-6:  # the recomputed cell must be the tracker's
+                raise RuntimeError(f"{seq.name} frame {i}: recomputed score {m['score'][0]} != {r.score}")
+            for k in rd.MEASURES:
+                values[k].append(float(m[k][0]))
+        result[seq.name] = {"absent": (~seq.visible).tolist(), **values}
+        print(f"{seq.name}: {int((~seq.visible).sum())} absent frames", flush=True)
+    write_atomic(out / "measures.json", json.dumps(result))
+    return result
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--onnx", type=Path, help="ettrack-export folder (not needed with --measures)")
+    ap.add_argument("--out", type=Path, default=Path("absence_measure"), help="where the clips and measures go")
+    ap.add_argument("--measures", type=Path, help="score a stored measures.json instead of tracking")
+    ap.add_argument("--count", type=int, default=10, help="clips of each kind")
+    ap.add_argument("--first-seed", type=int, default=5000)
+    ap.add_argument("--frames", type=int, default=120)
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args()
+    if args.measures:
+        clips = json.loads(args.measures.read_text())
+    elif args.onnx is None:
+        ap.error("give --onnx (or --measures)")
+    else:
+        clips = track(args.out, args.onnx, args.count, args.first_seed, args.frames, args.threads)
+    absent = np.concatenate([np.asarray(c["absent"][1:], bool) for c in clips.values()])
+    print(f"\n{len(clips)} clips, {len(absent)} updates, {int(absent.sum())} absent; "
+          f"CPU: {platform.processor() or platform.machine()}, {os.cpu_count()} cores")
+    print("\n| measure | AUROC | present 5/50/95 % | absent 5/50/95 % |\n|---|---|---|---|")
+    for k in rd.MEASURES:
+        v = np.concatenate([np.asarray(c[k][1:], float) for c in clips.values()])
+        pr, ab = v[~absent], v[absent]
+        q = lambda a: "/".join(f"{x:.3g}" for x in np.nanpercentile(a, [5, 50, 95]))  # noqa: E731
+        print(f"| {k} | {auroc(pr, ab):.3f} | {q(pr)} | {q(ab)} |")
+
+
+if __name__ == "__main__":
+    main()
