@@ -24,8 +24,8 @@ from ettrack.common.util import write_atomic
 
 from .render import Pose, Sprite, add_noise, appearance, draw, make_sprite, recolour, stand_out, uniform_log, uniquify
 
-__all__ = ["CLIP_STREAM", "ABSENCE_STREAM", "ABSENCE_KINDS", "write_clip", "write_clips", "write_absence_clip",
-           "write_absence_clips"]
+__all__ = ["CLIP_STREAM", "ABSENCE_STREAM", "ABSENCE_KINDS", "REENTRY_STREAM", "write_clip", "write_clips",
+           "write_absence_clip", "write_absence_clips", "write_reentry_clip", "write_reentry_clips"]
 
 #: First entry of the seed sequences of the tracking clips (training pairs never share it).
 CLIP_STREAM = 0xC11B
@@ -33,6 +33,8 @@ CLIP_STREAM = 0xC11B
 ABSENCE_STREAM = 0xAB5E
 #: Kinds of absence clip: the target leaves the frame and comes back; an occluder hides it completely for a while.
 ABSENCE_KINDS: tuple[str, ...] = ("leave", "occlude")
+#: First entry of the seed sequence of the re-entry clips (a stream of their own, like the absence clips').
+REENTRY_STREAM = 0x4EE7
 
 
 # ----------------------------------------------------------------------------- the scene and the frame loop
@@ -358,3 +360,88 @@ def write_absence_clips(
         paths += _write_many(out_root, [(kind, first_seed + k) for k in range(count)],
                              lambda p, seed, kind=kind: write_absence_clip(p, seed, kind, **kwargs))
     return paths
+
+
+# ----------------------------------------------------------------------------- clips with re-entry elsewhere
+
+
+def _exit(c: np.ndarray, r: np.ndarray, far_side: bool, extent: float, reach: np.ndarray, gap: float) -> np.ndarray:
+    """Coordinate ``c`` pushed out of [0, extent] by the ramp ``r``: across 0, or across ``extent`` (far_side)."""
+    return c + r * (extent - c + reach + gap) if far_side else c - r * (c + reach + gap)
+
+
+def write_reentry_clip(
+    out_dir: str | Path,
+    seed: int,
+    frames: int = 120,
+    size: tuple[int, int] = (360, 480),
+    *,
+    distractors: int = 1,
+    noise: float = 2.0,
+    ext: str = ".jpg",
+    photo_prob: float = 0.6,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Write a clip in which the target leaves the frame and comes back elsewhere (LaSOT layout); (gt, absent).
+
+    The target walks out across one side, stays out 15 to 35 frames and
+    walks back in across the opposite side, on its path mirrored across the
+    frame's middle: it reappears about a frame's width (or height) from
+    where it left, beyond any local search window. ``distractors``
+    look-alikes (recoloured copies of the target, default 1) stay in the
+    frame throughout, so a re-detection can be fooled. The rest is
+    :func:`write_absence_clip`'s scene and files (``groundtruth.txt`` with
+    ``0,0,0,0`` where the target is out, ``out_of_view.txt``,
+    ``full_occlusion.txt`` all 0), from a stream of its own
+    (``REENTRY_STREAM``).
+    """
+    rng = np.random.default_rng([REENTRY_STREAM, int(seed)])
+    st = _start(rng, size, 0.2, photo_prob, None)
+    fh, fw = st.fh, st.fw
+    ws, hs, angle = _shape_path(rng, frames, st, 0.25)
+    reach = 0.5 * np.hypot(ws, hs)
+    rx = max(1.0, 0.6 * (fw / 2 - 1.5 * reach.max()))
+    ry = max(1.0, 0.6 * (fh / 2 - 1.5 * reach.max()))
+    cx = fw / 2 + rx * _smooth_path(rng, frames)
+    cy = fh / 2 + ry * _smooth_path(rng, frames)
+    cam_x, cam_y = _camera(rng, frames, st.margin)
+    rise = int(rng.integers(8, 15))
+    hold = int(rng.integers(15, 36))
+    start = int(rng.integers(frames // 5, max(frames // 5 + 1, frames - 2 * rise - hold - frames // 4)))
+    ramp = _ramp(frames, start, rise, hold)
+    side = int(rng.integers(0, 4))  # leaves across 0 left, 1 right, 2 top, 3 bottom; comes back across the opposite
+    back = np.arange(frames) >= start + rise + hold // 2
+    gap = 6.0
+    # the path away from the centre towards the side it leaves by, mirrored after it is out
+    if side < 2:
+        toward = (cx - fw / 2) * (1 if side == 1 else -1)
+        cx = np.where(toward < 0, fw - cx, cx)  # start on the half of the side it leaves by
+        cx = np.where(back, fw - cx, cx)
+        cx = np.where(back, _exit(cx, ramp, side == 0, fw, reach, gap), _exit(cx, ramp, side == 1, fw, reach, gap))
+    else:
+        toward = (cy - fh / 2) * (1 if side == 3 else -1)
+        cy = np.where(toward < 0, fh - cy, cy)
+        cy = np.where(back, fh - cy, cy)
+        cy = np.where(back, _exit(cy, ramp, side == 2, fh, reach, gap), _exit(cy, ramp, side == 3, fh, reach, gap))
+    others = _distractors(rng, st, distractors, frames, angle, None, photo_prob)
+
+    out = Path(out_dir)
+    found = _render(_Clip(st, cam_x, cam_y, (cx, cy, ws, hs, angle), others, None, None, noise), rng, out, ext)
+    gt = np.zeros((frames, 4))
+    out_of_view = np.zeros(frames, bool)
+    for i, (box, _) in enumerate(found):
+        if box is None:
+            out_of_view[i] = True
+        else:
+            gt[i] = [box[0], box[1], box[2] - box[0], box[3] - box[1]]
+    if out_of_view[0]:
+        raise RuntimeError(f"re-entry clip seed {seed}: the target is out of the frame on the first frame")
+    _write_boxes(out / "groundtruth.txt", gt)
+    write_atomic(out / "out_of_view.txt", ",".join(str(int(v)) for v in out_of_view) + "\n")
+    write_atomic(out / "full_occlusion.txt", ",".join("0" for _ in out_of_view) + "\n")
+    return gt, out_of_view
+
+
+def write_reentry_clips(out_root: str | Path, count: int, first_seed: int = 6000, **kwargs) -> list[Path]:
+    """``count`` clips ``out_root/reenter_<seed>`` (LaSOT layout, :func:`write_reentry_clip`)."""
+    return _write_many(out_root, [("reenter", first_seed + k) for k in range(count)],
+                       lambda p, seed: write_reentry_clip(p, seed, **kwargs))

@@ -21,10 +21,13 @@ from .clips import (
     ABSENCE_KINDS,
     ABSENCE_STREAM,
     CLIP_STREAM,
+    REENTRY_STREAM,
     write_absence_clip,
     write_absence_clips,
     write_clip,
     write_clips,
+    write_reentry_clip,
+    write_reentry_clips,
 )
 from .pairs import (
     PAIR_STREAM,
@@ -79,6 +82,9 @@ __all__ = [
     "ABSENCE_KINDS",
     "write_absence_clip",
     "write_absence_clips",
+    "REENTRY_STREAM",
+    "write_reentry_clip",
+    "write_reentry_clips",
     "main",
 ]
 
@@ -118,8 +124,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="Write clips where the target is absent instead (OUT/leave_<seed>, OUT/occlude_<seed>, "
                          "COUNT of each; LaSOT layout with out_of_view.txt / full_occlusion.txt: "
                          "ettrack-eval --format lasot).")
+    ap.add_argument("--reentry", action="store_true",
+                    help="Write clips where the target leaves and comes back across the opposite side instead "
+                         "(OUT/reenter_<seed>, LaSOT layout, one look-alike distractor each).")
     args = ap.parse_args(argv)
-    write = write_absence_clips if args.absence else write_clips
+    if args.absence and args.reentry:
+        ap.error("give --absence or --reentry, not both")
+    write = write_absence_clips if args.absence else write_reentry_clips if args.reentry else write_clips
     try:
         paths = write(args.out, args.count, args.first_seed, frames=args.frames, size=args.size)
     except OSError as e:  # a folder that cannot be made or written: the user's to fix, in one line

@@ -1,0 +1,103 @@
+"""Re-entry clips tracked with and without re-detection: AUC, frames to re-acquire, false re-acquisitions, FPS.
+
+Writes ``COUNT`` generated re-entry clips (seeds FIRST.., the target leaves
+across one side and comes back across the opposite one, a look-alike in the
+frame; ``ettrack.train.synthetic.write_reentry_clips``), tracks each with the
+export's tracker as it is and with ``redetect=RedetectParams(BUDGET)``, and
+prints the one-pass AUC (pysot, absent frames as LaSOT scores them), the
+``ettrack.eval.reacquire`` figures, and the update FPS on frames tracked
+normally and on frames spent searching (lost). docs/redetect.md has the
+figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ettrack.common.geometry import iou
+from ettrack.common.params import RedetectParams, StatusParams
+from ettrack.eval import reacquire as rq
+from ettrack.eval.datasets import load_dataset
+from ettrack.eval.metrics import evaluate_sequence
+from ettrack.runtime.loop import read_image_files
+from ettrack.runtime.status import LOST
+from ettrack.runtime.tracker import Tracker
+from ettrack.train.synthetic import write_reentry_clips
+
+
+def run(tracker: Tracker, seq) -> dict:
+    frames = list(read_image_files(seq.frames))
+    tracker.init(frames[0], seq.init_box)
+    boxes, statuses, reacq, secs, searching = [list(seq.init_box)], ["tracking"], [False], [], []
+    for f in frames[1:]:
+        was_lost = statuses[-1] == LOST  # this update searches beyond the window (with redetect)
+        t0 = time.perf_counter()
+        r = tracker.update(f)
+        secs.append(time.perf_counter() - t0)
+        searching.append(bool(r.searched) or was_lost)
+        boxes.append(list(r.box))
+        statuses.append(r.status)
+        reacq.append(r.reacquired)
+    h, w = frames[0].shape[:2]
+    gt = np.asarray(seq.ground_truth, float)
+    ious = np.nan_to_num(iou(np.asarray(boxes), gt))
+    absent = ~seq.visible
+    return {"auc": evaluate_sequence(np.asarray(boxes), gt, "pysot", visible=seq.visible).auc,
+            "counts": rq.reacquire_counts(ious, gt, absent, statuses, np.asarray(reacq), (w, h)),
+            "secs": np.asarray(secs), "searching": np.asarray(searching)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--onnx", type=Path, required=True)
+    ap.add_argument("--out", type=Path, default=Path("reentry_clips"))
+    ap.add_argument("--count", type=int, default=10)
+    ap.add_argument("--first-seed", type=int, default=6000)
+    ap.add_argument("--frames", type=int, default=120)
+    ap.add_argument("--budget", type=int, default=RedetectParams().budget)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--status", action="append", default=[], metavar="QUANTITY,LOST_BELOW,TRACK_ABOVE,FRAMES",
+                    help="status thresholds to compare (repeatable; default: the export's own)")
+    args = ap.parse_args()
+    write_reentry_clips(args.out, args.count, args.first_seed, frames=args.frames)
+    seqs = list(load_dataset(args.out, "lasot"))
+    rows = {}
+    statuses = [None] + [StatusParams(float(lo), float(hi), int(k), q)
+                         for q, lo, hi, k in (t.split(",") for t in args.status)]
+    configs = [(f"{'plain' if red is None else f'redetect budget {args.budget}'}, status "
+                f"{'default' if st is None else f'{st.quantity} {st.lost_below}/{st.track_above}/{st.frames}'}", st, red)
+               for st in (statuses[1:] or statuses) for red in (None, RedetectParams(args.budget))]
+    for name, st, red in configs:
+        tracker = Tracker.from_export(args.onnx, threads=args.threads, redetect=red, status=st)
+        res = [run(tracker, s) for s in seqs]
+        total = sum((r["counts"] for r in res), rq.ReacquireCounts())
+        secs = np.concatenate([r["secs"] for r in res])
+        search = np.concatenate([r["searching"] for r in res])
+        fps = (1 / np.median(secs[~search]) if (~search).any() else np.nan,
+               1 / np.median(secs[search]) if search.any() else np.nan)
+        rows[name] = (float(np.mean([r["auc"] for r in res])), total, fps)
+        print(row(name, *rows[name]), flush=True)  # each row as soon as it is measured
+    load = os.getloadavg()[0]
+    print(f"\n{len(seqs)} clips (seeds {args.first_seed}-{args.first_seed + args.count - 1}, {args.frames} frames); "
+          f"CPU {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load {load:.1f}, "
+          f"{args.threads} thread(s)")
+    print("\n| tracker | AUC | median frames to re-acquire (never) | re-acquisitions (false) | losses | "
+          "lost on absent frames | FPS tracking / lost (median) |\n|---|---|---|---|---|---|---|")
+    for name, (auc, c, fps) in rows.items():
+        print(row(name, auc, c, fps))
+
+
+def row(name: str, auc: float, c: rq.ReacquireCounts, fps: tuple[float, float]) -> str:
+    return (f"| {name} | {auc:.3f} | {c.median_frames:g} ({c.never} of {len(c.reacquire_frames)}) | "
+            f"{c.reacquisitions} ({c.false_reacquisitions}) | {c.losses} | {c.lost_share:.2f} | "
+            f"{fps[0]:.0f} / {fps[1]:.0f} |")
+
+
+if __name__ == "__main__":
+    main()
