@@ -709,7 +709,11 @@ def test_lost_vs_absent_in_the_report_by_hand(tmp_path: Path) -> None:
             "params": {"lost_below": 0.85, "track_above": 0.95, "frames": 3}}
     summary = json.loads((results / "summary.json").read_text())
     got = summary["trackers"]["ettrack"]["lost_vs_absent"]
-    assert got.pop("params") == want.pop("params")
+    params = got.pop("params")
+    assert {k: params[k] for k in want["params"]} == want.pop("params")
+    from ettrack.common.params import StatusParams
+
+    assert params == StatusParams().to_dict()  # the defaults, whatever else they hold
     assert got == pytest.approx(want)
     per_seq = {s["name"]: s for s in json.loads((results / "per_sequence.json").read_text())["ettrack"]}
     assert per_seq["leave_02000"]["lost_vs_absent"]["tp"] == 10 and per_seq["leave_02000"]["lost_vs_absent"]["fp"] == 0
