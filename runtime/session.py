@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Protocol
 
@@ -14,7 +14,7 @@ import onnxruntime as ort
 from ettrack.common.errors import InputError, ModelFileError
 from ettrack.common.params import TrackerParams
 
-from .manifest import EXPORT_ID_KEY, GraphSpec, Manifest, load_manifest
+from .manifest import EXPORT_ID_KEY, GraphSpec, Manifest, check_graph_io, check_score_side, declared_side, load_manifest
 
 
 @dataclass(frozen=True)
@@ -62,15 +62,28 @@ def _open(path: Path, spec: GraphSpec, role: str, options: ort.SessionOptions, e
             f"{role} graph {path} belongs to export {found_id!r}, the manifest to {export_id!r}: "
             "template and search graphs must come from the same ettrack-export run"
         )
-    got_in = [i.name for i in sess.get_inputs()]
-    got_out = [o.name for o in sess.get_outputs()]
-    want_in = [t.name for t in spec.inputs]
-    want_out = [t.name for t in spec.outputs]
-    if got_in != want_in or got_out != want_out:
-        raise ModelFileError(
-            f"{role} graph {path} does not match the manifest: inputs {got_in} vs {want_in}, outputs {got_out} vs {want_out}"
-        )
+    check_graph_io(role, path, [(i.name, i.type, i.shape) for i in sess.get_inputs()],
+                   [(o.name, o.type, o.shape) for o in sess.get_outputs()], spec)
     return sess
+
+
+def _check_score_sides(sess: ort.InferenceSession, path: Path, spec: GraphSpec, manifest: Manifest) -> None:
+    """The score map the search graph gives at each of the manifest's search sizes is the tracker's grid.
+
+    Read from the graph's own declared output shape (the exporter's symbolic
+    ``(((S - 1)//16)) + 1``, evaluated for S: free); where the shape cannot be
+    read that way, one probe run at N=1 says it (~60 ms per size on a quiet
+    2-core Xeon, 1 thread).
+    """
+    out = sess.get_outputs()[0]
+    for size in manifest.search_sizes:
+        sides = [declared_side(d, size) for d in out.shape[2:4]]
+        if len(sides) != 2 or None in sides:
+            features = np.zeros((1, *(int(d) for d in spec.inputs[0].shape[1:])), np.float32)
+            crops = np.zeros((1, size, size, 3), np.uint8)
+            (cls_,) = sess.run([out.name], {spec.inputs[0].name: features, spec.inputs[1].name: crops})
+            sides = list(cls_.shape[2:4])
+        check_score_side(path, manifest, size, (int(sides[0]), int(sides[1])))
 
 
 class Backend(Protocol):
@@ -107,6 +120,7 @@ class GraphPair:
         options = (config or SessionConfig()).options()
         t = _open(onnx_dir / t_spec.file, t_spec, "template", options, manifest.export_id)
         s = _open(onnx_dir / s_spec.file, s_spec, "search", options, manifest.export_id)
+        _check_score_sides(s, onnx_dir / s_spec.file, s_spec, manifest)
         return cls(manifest, t, s, precision)
 
     @property
@@ -157,12 +171,16 @@ def load_backend(
     ``onnxruntime`` (the base install) runs fp32 and int8 (:meth:`GraphPair.load`);
     ``openvino`` (``pip install 'ettrack[openvino]'``, imported only here)
     fp32, bf16 and int8 (:meth:`~.openvino_backend.OpenVINOBackend.load`).
-    ``threads`` (or ``session.threads``) sets either runtime's thread count;
-    ``session`` the rest of onnxruntime's settings. With ``verify``, any
-    combination but onnxruntime fp32 (the reference) is checked against it the
-    first time it runs this export on this machine, and the figures recorded in
-    the manifest (:mod:`.verification`); ``notify`` gets that step's one-line
-    messages. A name that is not offered is an :class:`InputError`.
+    ``threads`` (or ``session.threads``, never two different counts: an
+    :class:`InputError`) sets either runtime's thread count; ``session`` the
+    rest of onnxruntime's settings (OpenVINO has none of them: a ``session``
+    that sets them is refused there). With ``verify``, any combination but
+    onnxruntime fp32 (the reference) is checked against it once per export,
+    backend, precision, CPU and library versions, and the figures recorded in
+    the user's cache, never in the export folder (:mod:`.verification`);
+    ``verify=False`` runs nothing. ``notify`` gets that step's one-line
+    messages (else they go to stderr). A name that is not offered is an
+    :class:`InputError`.
     """
     if backend not in BACKENDS:
         raise InputError(f"unknown backend {backend!r}: choose from {', '.join(BACKENDS)}")
@@ -174,8 +192,16 @@ def load_backend(
             f"the {backend} backend has no {precision} precision (it runs {', '.join(BACKEND_PRECISIONS[backend])}): "
             f"{precision} is offered by --backend openvino ({OPENVINO_EXTRA})"
         )
-    if threads is None and session is not None:
-        threads = session.threads
+    if session is not None:
+        if threads is not None and session.threads is not None and threads != session.threads:
+            raise InputError(f"threads={threads} and session=SessionConfig(threads={session.threads}) disagree: "
+                             "give the thread count once")
+        if threads is None:
+            threads = session.threads
+        session = replace(session, threads=threads)
+        if backend != "onnxruntime" and replace(session, threads=None) != SessionConfig():
+            raise InputError(f"session= holds onnxruntime's settings ({session}), which the {backend} backend "
+                             "does not have: give it threads= only")
     if backend == "onnxruntime":
         loaded: Backend = GraphPair.load(onnx_dir, session or SessionConfig(threads=threads), precision=precision)
     else:
