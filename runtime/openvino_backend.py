@@ -29,6 +29,18 @@ variable before its (lazy) import, so nothing is sent or written (checked
 with an audit hook and strace in tests/test_openvino.py). A host program that
 imports openvino itself before us must set the variable in its environment.
 
+ISA caps: OpenVINO's CPU plugin runs oneDNN, which reads ``ONEDNN_MAX_CPU_ISA``
+(or the older ``DNNL_MAX_CPU_ISA``; case-insensitive, an unknown value is no
+cap) from the environment at its first ISA query, i.e. when the plugin loads
+in this process; it then generates no kernel above that ISA. The cap is how a
+test runs OpenVINO as on an older CPU (``AVX2``: an AMD Zen 3's ISA), and it
+changes what bf16 can do without changing what OpenVINO *reports*: under
+``AVX2`` the plugin still lists ``BF16`` in ``OPTIMIZATION_CAPABILITIES`` but
+fails to compile the graphs with the bf16 hint; under ``AVX512_CORE_VNNI`` it
+compiles them and runs bf16 emulated (30x slower than fp32). So bf16 is
+refused under any cap below ``AVX512_CORE_BF16`` (:func:`onednn_isa_cap`,
+:func:`bf16_refusal`), as on a CPU without native bf16.
+
 openvino is imported only inside :func:`import_openvino`: the runtime imports
 without it (``pip install 'ettrack[openvino]'`` adds it).
 """
@@ -45,11 +57,12 @@ import numpy as np
 from ettrack.common.cpu import cpu_model, features_summary, has_native_bf16
 from ettrack.common.errors import InputError, ModelFileError
 from ettrack.common.params import TrackerParams
+from ettrack.common.parity import case_figures, summarise
 
-from .manifest import EXPORT_ID_KEY, GraphSpec, Manifest, load_manifest
+from .manifest import EXPORT_ID_KEY, GraphSpec, Manifest, check_graph_io, check_score_side, load_manifest
 
-__all__ = ["PRECISIONS", "SHAPE_MODES", "BackendUnavailableError", "OpenVINOBackend", "import_openvino",
-           "bf16_refusal", "compare_backends"]
+__all__ = ["BF16_ISAS", "ONEDNN_ISAS", "PRECISIONS", "SHAPE_MODES", "BackendUnavailableError", "OpenVINOBackend",
+           "bf16_refusal", "compare_backends", "import_openvino", "onednn_isa_cap"]
 
 PRECISIONS = ("fp32", "bf16", "int8")
 SHAPE_MODES = ("static", "dynamic")
@@ -59,6 +72,14 @@ _PLAN = {"fp32": ("fp32", "f32"), "bf16": ("fp32", "bf16"), "int8": ("int8", "f3
 MAX_COMPILED = 8
 TELEMETRY_OPTOUT = "OPENVINO_TELEMETRY_OPTOUT"
 INSTALL_HINT = "pip install 'ettrack[openvino]'"
+#: The variables oneDNN reads its ISA cap from, the first one set wins (oneDNN's own order).
+ISA_CAP_VARS = ("ONEDNN_MAX_CPU_ISA", "DNNL_MAX_CPU_ISA")
+#: oneDNN ISA levels with native bf16 dot products (AVX512-BF16, then AVX10.1 and AMX above it).
+BF16_ISAS = frozenset({"AVX512_CORE_BF16", "AVX10_1_512", "AVX512_CORE_FP16", "AVX10_1_512_AMX", "AVX512_CORE_AMX",
+                       "AVX10_1_512_AMX_FP16", "AVX512_CORE_AMX_FP16"})
+#: Every value oneDNN takes for its cap (docs: "CPU Dispatcher Control"); DEFAULT / ALL cap nothing.
+ONEDNN_ISAS = frozenset({"SSE41", "AVX", "AVX2", "AVX2_VNNI", "AVX2_VNNI_2", "AVX512_CORE", "AVX512_CORE_VNNI",
+                         *BF16_ISAS, "DEFAULT", "ALL"})
 
 
 class BackendUnavailableError(InputError):
@@ -75,6 +96,22 @@ def import_openvino() -> Any:
     return openvino
 
 
+def onednn_isa_cap(environ: dict[str, str] | None = None) -> str | None:
+    """The ISA oneDNN (so OpenVINO's CPU plugin) is capped to in this process's environment, upper case, or None.
+
+    As oneDNN reads it: the first of :data:`ISA_CAP_VARS` that is set, any
+    case; an unknown value, ``DEFAULT`` or ``ALL`` caps nothing (checked on
+    OpenVINO 2026.5: ``FOO`` compiles bf16 as uncapped, ``avx2`` caps).
+    """
+    env = os.environ if environ is None else environ
+    for var in ISA_CAP_VARS:
+        value = env.get(var)
+        if value:
+            value = value.strip().upper()
+            return value if value in ONEDNN_ISAS and value not in ("DEFAULT", "ALL") else None
+    return None
+
+
 def one_line(exc: BaseException) -> str:
     """OpenVINO's multi-line exception text reduced to what it says (its source locations dropped)."""
     noise = ("Exception from src/", "Check '", "FrontEnd API failed with")
@@ -87,8 +124,10 @@ def one_line(exc: BaseException) -> str:
 class _Graph:
     """One ONNX graph read once, compiled per input shape (or once, dynamic) with one infer request each."""
 
-    def __init__(self, core: Any, model: Any, role: str, path: Path, config: dict[str, Any], mode: str) -> None:
+    def __init__(self, core: Any, model: Any, role: str, path: Path, config: dict[str, Any], mode: str,
+                 check: Any = None) -> None:
         self.core, self.model, self.role, self.path, self.config, self.mode = core, model, role, path, config, mode
+        self.check = check  # called with (input shapes, compiled model) for every static shape compiled
         self.input_names = [p.get_any_name() for p in model.inputs]
         self.output_names = [p.get_any_name() for p in model.outputs]
         self._compiled: OrderedDict[tuple, tuple[Any, Any]] = OrderedDict()
@@ -108,6 +147,8 @@ class _Graph:
             compiled = self.core.compile_model(model, "CPU", self.config)
         except Exception as e:  # OpenVINO raises RuntimeError and its own types
             raise ModelFileError(f"OpenVINO cannot compile the {self.role} graph {self.path}: {one_line(e)}") from None
+        if self.mode == "static" and self.check is not None:
+            self.check(shapes, compiled)
         hit = (compiled, compiled.create_infer_request())
         self._compiled[key] = hit
         if len(self._compiled) > MAX_COMPILED:
@@ -138,23 +179,27 @@ def _read(core: Any, frontend: Any, path: Path, spec: GraphSpec, role: str, expo
             f"{role} graph {path} belongs to export {found_id!r}, the manifest to {export_id!r}: "
             "template and search graphs must come from the same ettrack-export run"
         )
-    got_in = [p.get_any_name() for p in model.inputs]
-    got_out = [p.get_any_name() for p in model.outputs]
-    want_in = [t.name for t in spec.inputs]
-    want_out = [t.name for t in spec.outputs]
-    if got_in != want_in or got_out != want_out:
-        raise ModelFileError(
-            f"{role} graph {path} does not match the manifest: inputs {got_in} vs {want_in}, outputs {got_out} vs {want_out}"
-        )
+    check_graph_io(role, path, [_port(p) for p in model.inputs], [_port(p) for p in model.outputs], spec)
     return model
 
 
-def bf16_refusal(native: bool | None, capabilities: set[str], model: str) -> str | None:
+def _port(port: Any) -> tuple[str, str, list[int | None]]:
+    """(name, dtype, shape) of an OpenVINO model port, a dynamic dimension as None (OpenVINO keeps no names)."""
+    dims = [d.get_length() if d.is_static else None for d in port.get_partial_shape()]
+    return port.get_any_name(), port.get_element_type().get_type_name(), dims
+
+
+def bf16_refusal(native: bool | None, capabilities: set[str], model: str, isa_cap: str | None = None) -> str | None:
     """Why bf16 must be refused here, or None: the CPU must compute it natively (its flags say so, or cannot
-    be read) and OpenVINO's CPU plugin must list it (``OPTIMIZATION_CAPABILITIES``)."""
+    be read), oneDNN must not be capped below it (``isa_cap``, :func:`onednn_isa_cap`: the plugin's
+    capability list does not follow the cap) and OpenVINO's CPU plugin must list it (``OPTIMIZATION_CAPABILITIES``)."""
     if native is False:
         return (f"--precision bf16 needs a CPU with native bf16 (AMX-BF16 or AVX512-BF16); this {model} has "
                 "neither, and emulated bf16 would be slower and less exact than fp32: use fp32 (or int8)")
+    if isa_cap is not None and isa_cap not in BF16_ISAS:
+        return (f"--precision bf16 needs native bf16, and OpenVINO's oneDNN is capped to {isa_cap} here "
+                f"({'/'.join(ISA_CAP_VARS)}), below AVX512_CORE_BF16: under the cap bf16 fails to compile or runs "
+                "emulated; use fp32 (or int8), or lift the cap")
     if "BF16" not in capabilities:
         why = "lists no CPU flags and" if native is None else "has AMX-BF16/AVX512-BF16 but"
         return (f"--precision bf16: this CPU ({model}) {why} OpenVINO's CPU plugin reports no BF16 capability "
@@ -201,9 +246,10 @@ class OpenVINOBackend:
         from openvino.frontend import FrontEndManager
 
         core = ov.Core()
+        isa_cap = onednn_isa_cap()
         if precision == "bf16":
             reason = bf16_refusal(has_native_bf16(), set(core.get_property("CPU", "OPTIMIZATION_CAPABILITIES")),
-                                  cpu_model())
+                                  cpu_model(), isa_cap)
             if reason:
                 raise BackendUnavailableError(reason)
         config: dict[str, Any] = {"INFERENCE_PRECISION_HINT": hint, "PERFORMANCE_HINT": "LATENCY",
@@ -216,7 +262,15 @@ class OpenVINOBackend:
                    role, onnx_dir / spec.file, config, shapes)
             for role, spec in (("template", t_spec), ("search", s_spec))
         ]
-        versions = {"openvino": ov.get_version(), "cpu": features_summary()}
+        search_path = onnx_dir / s_spec.file
+
+        def score_map(shapes: tuple[tuple[int, ...], ...], compiled: Any) -> None:
+            # the score map of every search shape compiled is held to the tracker's grid (free: the shape is static)
+            dims = compiled.outputs[0].get_partial_shape()
+            check_score_side(search_path, manifest, shapes[1][1], (dims[2].get_length(), dims[3].get_length()))
+
+        graphs[1].check = score_map
+        versions = {"openvino": ov.get_version(), "cpu": features_summary(), "onednn_max_cpu_isa": isa_cap}
         backend = cls(manifest, graphs[0], graphs[1], precision, threads, versions)
         backend._warm_up()
         return backend
@@ -279,24 +333,22 @@ class OpenVINOBackend:
 
 def compare_backends(reference: Any, candidate: Any, templates: np.ndarray,
                      searches: dict[int, np.ndarray], stride: int) -> dict[str, Any]:
-    """Max abs differences of ``candidate`` vs ``reference`` on the same crops, in the export's units.
+    """Max abs differences of ``candidate`` vs ``reference`` on the same crops, in the network's units.
 
     ``templates`` (N,127,127,3) and ``searches`` {S: (N,S,S,3)}: the search
     calls take the *reference's* features, so each figure is that graph's own
-    difference. Units as the export's bound (exporter.verify_parity): template
-    features, cls logits, reg / stride; reg is also given in search px.
+    difference. The figures are :mod:`ettrack.common.parity`'s (the one
+    comparison: template features, cls logits, reg / stride; reg is also
+    given in search px), in the record format the manifest and the cache keep
+    (``max_abs``, ``units``, ``cases``).
     """
     zf_ref = reference.template_features(templates)
     zf = candidate.template_features(templates)
-    cases, worst = [], float(np.abs(zf - zf_ref).max())
+    cases = []
     for size, crops in sorted(searches.items()):
         cls_ref, reg_ref = reference.search_maps(zf_ref, crops)
         cls_, reg = candidate.search_maps(zf_ref, crops)
-        case = {"batch": int(crops.shape[0]), "search_size": int(size),
-                "template_features_max_abs": float(np.abs(zf - zf_ref).max()),
-                "cls_max_abs": float(np.abs(cls_ - cls_ref).max()),
-                "reg_max_abs": float(np.abs(reg - reg_ref).max())}
-        cases.append(case)
-        worst = max(worst, case["cls_max_abs"], case["reg_max_abs"] / stride)
-    return {"max_abs": worst, "units": f"template features, cls logits, reg / {stride:g} (reg_max_abs in search px)",
-            "cases": cases}
+        cases.append(case_figures({"template_features": zf_ref, "cls": cls_ref, "reg": reg_ref},
+                                  {"template_features": zf, "cls": cls_, "reg": reg},
+                                  batch=int(crops.shape[0]), search_size=int(size)))
+    return summarise(cases, stride)

@@ -1,29 +1,40 @@
-"""A backend/precision checked against onnxruntime fp32 the first time it runs an export, and the figures recorded.
+"""A backend/precision checked against onnxruntime fp32 once per export and machine, recorded in the user's cache.
 
 Why: the export holds onnxruntime fp32 to PyTorch (``manifest["parity"]``);
 every other way of running the same graphs (OpenVINO's kernels, bf16, int8)
-computes other numbers, and how far off depends on the CPU and the library
-version. So the first time a backend/precision is loaded from an export
-folder on a machine, :func:`ensure_verified` runs it beside onnxruntime fp32
-on the export's own verification crops (:func:`verification_crops`: the seeded
-crops ``ettrack-export`` checked onnxruntime against PyTorch with, every N and
-search size) and tracks the bundled clip with both, then records the figures
-in ``manifest["backends"]["<backend>/<precision>"]`` with the CPU, its
-instruction sets and the library versions they were measured on. A later load
-on the same CPU, libraries and graphs reads the record instead.
+computes other numbers, and how far off depends on the CPU, its instruction
+sets (an ISA cap included) and the library versions. So the first time a
+backend/precision is loaded (:func:`ensure_verified`, called by
+``load_backend(verify=True)``), it runs beside onnxruntime fp32 on the export's
+own verification crops (:func:`verification_crops`: the seeded crops
+``ettrack-export`` held onnxruntime to PyTorch with, every N and search size).
 
-fp32 on either backend is held to the export's bound (``parity.tolerance``,
-1e-4 in the network's units): over it, loading fails with the figures. bf16
-and int8 are expected to differ: their figures are reported, not held.
-Recording rewrites the manifest atomically (:func:`.manifest.write_manifest`);
-where the folder is read-only, a warning says so and the backend runs anyway.
+Loading never writes to the export folder (it may be read-only, or shared by
+several processes): the record goes to the user's cache,
+``$XDG_CACHE_HOME/ettrack/backend-checks/`` (default ``~/.cache/ettrack``), one
+file per key (export id, backend, precision, CPU, instruction sets, oneDNN
+cap, library versions: :func:`cache_path`), written atomically. A later load
+with the same key reads it; an unwritable cache is a one-line warning, and
+the check then runs again on the next load. A record in the manifest, written
+by ``ettrack-export --verify-backend`` at export time (``force=True``, the one
+writer of the manifest here), counts when it matches the same key.
+
+The first-use check compares the crops only, no tracking: on the 2-core Xeon
+(loaded by other jobs) the crop comparison of OpenVINO fp32 took 31-35 s and
+tracking the bundled clip with both backends another 40-60 s, and only the
+crops decide (fp32 is held to the export's bound, ``parity.tolerance``; over
+it, loading fails with the figures); the tracker IoU of the bundled clip is a
+report, kept in the export-time record. bf16 and int8 are expected to differ:
+their figures are reported, not held.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
+import hashlib
 import json
-import warnings
+import os
+import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -33,11 +44,14 @@ import numpy as np
 from ettrack.common.cpu import RELEVANT_FLAGS, cpu_flags, cpu_model, has_native_bf16
 from ettrack.common.errors import EttrackError
 from ettrack.common.geometry import iou
+from ettrack.common.parity import FP32_BOUND
+from ettrack.common.util import ettrack_version, write_atomic
 
 from .manifest import MANIFEST_NAME, write_manifest
 
-__all__ = ["BACKENDS_KEY", "DEFAULT_BOUND", "REFERENCE", "VERIFY_SEED", "BackendMismatchError", "ensure_verified",
-           "environment", "is_current", "verification_crops", "verify_backend"]
+__all__ = ["BACKENDS_KEY", "CACHE_SUBDIR", "DEFAULT_BOUND", "REFERENCE", "VERIFY_SEED", "BackendMismatchError",
+           "cache_dir", "cache_key", "cache_path", "describe", "ensure_verified", "environment", "is_current",
+           "verification_crops", "verify_backend"]
 
 #: Seed of the export's verification crops (``ettrack.export.exporter.verify_parity`` draws them from here too).
 VERIFY_SEED = 20230103
@@ -45,7 +59,12 @@ VERIFY_SEED = 20230103
 REFERENCE = ("onnxruntime", "fp32")
 BACKENDS_KEY = "backends"
 #: The export's bound when its manifest does not state one (``ettrack-export --no-verify``).
-DEFAULT_BOUND = 1e-4
+DEFAULT_BOUND = FP32_BOUND
+#: Folder of the records under :func:`cache_dir`.
+CACHE_SUBDIR = "backend-checks"
+#: What a first-use check costs, said before it starts: measured 31-35 s for OpenVINO fp32 on a 2-core Xeon
+#: loaded by other jobs (the four crop cases, the OpenVINO compiles of their shapes included).
+CHECK_TAKES = "up to ~30 s"
 Notify = Callable[[str], None] | None
 
 
@@ -78,16 +97,22 @@ def _export_cases(raw: dict[str, Any], search_sizes: Sequence[int]) -> tuple[lis
 
 
 def environment(backend: str, loaded: Any) -> dict[str, Any]:
-    """What the figures depend on besides the graphs: the CPU, its relevant instruction sets, the libraries."""
+    """What the figures depend on besides the graphs: the CPU, its relevant instruction sets, the libraries
+    (ettrack's own version included: it sets how the graphs are run), and for OpenVINO oneDNN's ISA cap."""
     import onnxruntime as ort
 
     flags = cpu_flags()
-    versions = {"onnxruntime": ort.__version__}
+    versions = {"onnxruntime": ort.__version__, "ettrack": ettrack_version()}
+    env: dict[str, Any] = {"cpu": cpu_model(),
+                           "instruction_sets": None if flags is None else [n for f, n in RELEVANT_FLAGS.items()
+                                                                           if f in flags],
+                           "native_bf16": has_native_bf16(), "versions": versions}
     if backend == "openvino":
+        from .openvino_backend import onednn_isa_cap
+
         versions["openvino"] = str(getattr(loaded, "versions", {}).get("openvino", "unknown"))
-    return {"cpu": cpu_model(),
-            "instruction_sets": None if flags is None else [n for f, n in RELEVANT_FLAGS.items() if f in flags],
-            "native_bf16": has_native_bf16(), "versions": versions}
+        env["onednn_max_cpu_isa"] = onednn_isa_cap()
+    return env
 
 
 def _graphs(loaded: Any, precision: str) -> dict[str, str]:
@@ -96,10 +121,38 @@ def _graphs(loaded: Any, precision: str) -> dict[str, str]:
     return {"template": t.sha256, "search": s.sha256}
 
 
-def is_current(entry: Any, env: dict[str, Any], graphs: dict[str, str]) -> bool:
-    """A record that still holds: it passed (or is report-only), on these graphs, this CPU and these libraries."""
-    return (isinstance(entry, dict) and entry.get("passed") is not False and entry.get("graphs") == graphs
-            and all(entry.get(k) == v for k, v in env.items() if k != "native_bf16"))
+def _bound(raw: dict[str, Any], precision: str) -> float | None:
+    return float((raw.get("parity") or {}).get("tolerance", DEFAULT_BOUND)) if precision == "fp32" else None
+
+
+def is_current(entry: Any, env: dict[str, Any], graphs: dict[str, str], bound: Any = ...) -> bool:
+    """A record that holds for this load: these graphs, this CPU, instruction sets, cap and libraries, and (when
+    ``bound`` is given) the export's bound as it is now. A failed record holds too: it is that key's answer."""
+    return (isinstance(entry, dict) and entry.get("graphs") == graphs
+            and all(entry.get(k) == v for k, v in env.items() if k != "native_bf16")
+            and (bound is ... or entry.get("bound") == bound))
+
+
+def cache_dir() -> Path:
+    """``$XDG_CACHE_HOME/ettrack``, else ``~/.cache/ettrack`` (a relative XDG_CACHE_HOME is ignored, as the XDG
+    base directory specification says)."""
+    base = os.environ.get("XDG_CACHE_HOME", "")
+    root = Path(base) if base and os.path.isabs(base) else Path.home() / ".cache"
+    return root / "ettrack"
+
+
+def cache_key(export_id: str, backend: str, precision: str, env: dict[str, Any]) -> dict[str, Any]:
+    """What a record is about: the export, the backend/precision and :func:`environment` (less native_bf16,
+    which follows from the instruction sets)."""
+    return {"export_id": export_id, "backend": backend, "precision": precision,
+            **{k: v for k, v in env.items() if k != "native_bf16"}}
+
+
+def cache_path(key: dict[str, Any]) -> Path:
+    """The record file of ``key``: readable names, then a digest of the whole key (any change is another file)."""
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
+    name = f"{key['export_id']}-{key['backend']}-{key['precision']}-{digest}.json"
+    return cache_dir() / CACHE_SUBDIR / "".join(c if c.isalnum() or c in "-._" else "_" for c in name)
 
 
 def _track_bundled(reference: Any, candidate: Any) -> dict[str, Any]:
@@ -120,12 +173,13 @@ def _track_bundled(reference: Any, candidate: Any) -> dict[str, Any]:
 
 def verify_backend(onnx_dir: str | Path, candidate: Any, backend: str, precision: str,
                    threads: int | None = None, reference: Any = None, tracking: bool = True) -> dict[str, Any]:
-    """The manifest record of ``candidate`` (``backend``/``precision``, loaded from ``onnx_dir``) vs onnxruntime fp32.
+    """The record of ``candidate`` (``backend``/``precision``, loaded from ``onnx_dir``) vs onnxruntime fp32.
 
-    Max abs differences on the export's verification crops in the export's
-    units (:func:`~.openvino_backend.compare_backends`), the bound for fp32
-    and whether it held, the tracking agreement on the bundled clip, the
-    environment (:func:`environment`) and the date.
+    Max abs differences on the export's verification crops in the network's
+    units (:func:`~.openvino_backend.compare_backends`, through
+    :mod:`ettrack.common.parity`), the bound for fp32 and whether it held,
+    with ``tracking`` the tracking agreement on the bundled clip, the
+    environment (:func:`environment`), the graphs' checksums and the date.
     """
     from .openvino_backend import compare_backends
     from .session import GraphPair, SessionConfig
@@ -140,13 +194,12 @@ def verify_backend(onnx_dir: str | Path, candidate: Any, backend: str, precision
         fig = compare_backends(reference, candidate, z, searches, stride=manifest.stride)
         cases += fig["cases"]
         worst, units = max(worst, fig["max_abs"]), fig["units"]
-    fp32 = precision == "fp32"
-    bound = float((manifest.raw.get("parity") or {}).get("tolerance", DEFAULT_BOUND)) if fp32 else None
+    bound = _bound(manifest.raw, precision)
     entry: dict[str, Any] = {
         "backend": backend, "precision": precision, "reference": "/".join(REFERENCE),
         "crops": f"the export's verification crops (seed {VERIFY_SEED}, N={','.join(map(str, batches))}, "
                  f"S={','.join(map(str, sizes))}); search calls take the reference's template features",
-        "max_abs": worst, "units": units, "bound": bound, "passed": (worst <= bound) if fp32 else None,
+        "max_abs": worst, "units": units, "bound": bound, "passed": (worst <= bound) if bound is not None else None,
         "cases": cases,
     }
     if tracking:
@@ -157,8 +210,8 @@ def verify_backend(onnx_dir: str | Path, candidate: Any, backend: str, precision
     return entry
 
 
-def _record(onnx_dir: Path, key: str, entry: dict[str, Any], export_id: str) -> bool:
-    """Write ``entry`` into the manifest as it is now on disk (another process may have added its own meanwhile)."""
+def _record_in_manifest(onnx_dir: Path, key: str, entry: dict[str, Any], export_id: str) -> bool:
+    """Write ``entry`` into the manifest as it is now on disk (export time only: ``ensure_verified(force=True)``)."""
     raw = json.loads((onnx_dir / MANIFEST_NAME).read_text())
     if raw.get("export_id") != export_id:
         return False  # the folder was exported anew meanwhile: this record is not about its graphs
@@ -167,11 +220,19 @@ def _record(onnx_dir: Path, key: str, entry: dict[str, Any], export_id: str) -> 
     return True
 
 
+def _read_cached(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None  # absent, unreadable or half-written by hand: checked again
+
+
 def _say(notify: Notify, text: str, warning: bool = False) -> None:
+    text = f"warning: {text}" if warning else text
     if notify is not None:
-        notify(f"warning: {text}" if warning else text)
-    elif warning:
-        warnings.warn(text, RuntimeWarning, stacklevel=4)
+        notify(text)
+    else:
+        print(f"ettrack: {text}", file=sys.stderr, flush=True)
 
 
 def describe(entry: dict[str, Any]) -> str:
@@ -187,38 +248,62 @@ def describe(entry: dict[str, Any]) -> str:
 
 def ensure_verified(onnx_dir: str | Path, loaded: Any, backend: str, precision: str, threads: int | None = None,
                     notify: Notify = None, force: bool = False) -> dict[str, Any] | None:
-    """Check ``loaded`` once per machine and export (see the module docstring); returns its record.
+    """Check ``loaded`` once per key (see the module docstring); returns its record.
 
-    onnxruntime fp32, the reference, has nothing to check (None). ``notify``
-    receives one-line messages (a warning starts with ``"warning: "``);
-    without it only the warning is issued, through :mod:`warnings`. Raises
-    :class:`BackendMismatchError` when fp32 is outside the export's bound.
+    onnxruntime fp32, the reference, has nothing to check (None). A matching
+    record in the manifest or the cache is used as it is; otherwise the check
+    runs, said first in one line (what, how long, where it is recorded, how to
+    skip it), and is recorded in the cache. ``force`` is the export's own
+    check (``ettrack-export --verify-backend``): it always runs, tracks the
+    bundled clip too, and records in the manifest. ``notify`` receives the
+    one-line messages (a warning starts with ``"warning: "``); without it they
+    go to stderr. Raises :class:`BackendMismatchError` when fp32 is outside
+    the export's bound.
     """
     if (backend, precision) == REFERENCE:
         return None
     onnx_dir = Path(onnx_dir)
-    key = f"{backend}/{precision}"
+    name = f"{backend}/{precision}"
     manifest = loaded.manifest
-    entry = (manifest.raw.get(BACKENDS_KEY) or {}).get(key)
-    if force or not is_current(entry, environment(backend, loaded), _graphs(loaded, precision)):
-        _say(notify, f"checking {key} against onnxruntime fp32 on the export's verification crops and the bundled "
-                     "clip (once per export and machine) ...")
-        entry = verify_backend(onnx_dir, loaded, backend, precision, threads)
-        _say(notify, f"{key}: {describe(entry)}")
+    env, graphs, bound = environment(backend, loaded), _graphs(loaded, precision), _bound(manifest.raw, precision)
+    if force:
+        _say(notify, f"checking {name} against onnxruntime fp32 on the export's verification crops and the bundled "
+                     f"clip, recorded in {onnx_dir / MANIFEST_NAME} ...")
+        entry = verify_backend(onnx_dir, loaded, backend, precision, threads, tracking=True)
+        _say(notify, f"{name}: {describe(entry)}")
         try:
-            if not _record(onnx_dir, key, entry, manifest.export_id):
-                _say(notify, f"{onnx_dir / MANIFEST_NAME} now belongs to another export: the {key} figures were "
+            if not _record_in_manifest(onnx_dir, name, entry, manifest.export_id):
+                _say(notify, f"{onnx_dir / MANIFEST_NAME} now belongs to another export: the {name} figures were "
                              "not recorded", warning=True)
         except (OSError, ValueError) as e:
-            why = getattr(e, "strerror", None) or str(e)
-            _say(notify, f"the {key} figures could not be recorded in {onnx_dir / MANIFEST_NAME} ({why}); "
-                         "it will be checked again on the next load", warning=True)
+            _say(notify, f"the {name} figures could not be recorded in {onnx_dir / MANIFEST_NAME} "
+                         f"({getattr(e, 'strerror', None) or e})", warning=True)
+    else:
+        entry = (manifest.raw.get(BACKENDS_KEY) or {}).get(name)
+        if not is_current(entry, env, graphs, bound):
+            key = cache_key(manifest.export_id, backend, precision, env)
+            path = cache_path(key)
+            entry = _read_cached(path)
+            if not is_current(entry, env, graphs, bound) or entry.get("export_id") != manifest.export_id:
+                _say(notify, f"checking {name} against onnxruntime fp32 on the export's verification crops "
+                             f"({CHECK_TAKES}, once per export, backend, precision, CPU and library versions; "
+                             f"recorded in {path.parent}); --no-verify (verify=False) skips it")
+                entry = {**verify_backend(onnx_dir, loaded, backend, precision, threads, tracking=False),
+                         "export_id": manifest.export_id}
+                _say(notify, f"{name}: {describe(entry)}")
+                try:
+                    path.parent.mkdir(parents=True, exist_ok=True)
+                    write_atomic(path, json.dumps(entry, indent=2) + "\n")
+                except OSError as e:
+                    _say(notify, f"the {name} figures could not be recorded in {path.parent} "
+                                 f"({getattr(e, 'strerror', None) or e}); it will be checked again on the next load",
+                         warning=True)
     if entry.get("passed") is False:
         libs = ", ".join(f"{k} {v}" for k, v in entry["versions"].items())
         raise BackendMismatchError(
-            f"{key} differs from onnxruntime fp32 by {entry['max_abs']:.3g} > {entry['bound']:g}, the export's bound "
+            f"{name} differs from onnxruntime fp32 by {entry['max_abs']:.3g} > {entry['bound']:g}, the export's bound "
             f"(in the network's units: template features, cls logits, reg / stride), on its verification crops on "
-            f"this CPU ({entry['cpu']}; {libs}): its boxes would not be the reference tracker's; "
-            "use --backend onnxruntime"
+            f"this CPU ({entry['cpu']}; {libs}; measured {entry.get('date', '?')}): its boxes would not be the "
+            "reference tracker's; use --backend onnxruntime"
         )
     return entry
