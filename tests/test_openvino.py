@@ -1,9 +1,11 @@
 """The OpenVINO backend (issue 13): parity with onnxruntime, tracking, bf16, int8, no network, error paths.
 
 Parity is on real crops: those the onnxruntime tracker feeds its network on
-the bundled clip (recorded at both search sizes), stacked to N=1 and N=3.
-Skips cleanly where openvino is not installed (``pip install 'ettrack[openvino]'``),
-except the tests of what happens without it.
+the bundled clip (recorded at both search sizes), stacked to N=1 and N=3; and
+at the lowest ISA OpenVINO can be capped to here (``ONEDNN_MAX_CPU_ISA=AVX2``,
+an AMD Zen 3's vector ISA), in a child process since oneDNN reads the cap once
+per process. Skips cleanly where openvino is not installed
+(``pip install 'ettrack[openvino]'``), except the tests of what happens without it.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import pytest
 from ettrack.common import cpu
 from ettrack.common.errors import InputError, ModelFileError
 from ettrack.common.geometry import iou
+from ettrack.common.parity import FP32_BOUND
 from ettrack.runtime.boxes import read_ground_truth
 from ettrack.runtime.loop import read_image_files, track_clip
 from ettrack.runtime.openvino_backend import (
@@ -31,14 +34,15 @@ from ettrack.runtime.openvino_backend import (
     OpenVINOBackend,
     bf16_refusal,
     compare_backends,
+    onednn_isa_cap,
 )
 from ettrack.runtime.session import GraphPair, SessionConfig
 from ettrack.runtime.tracker import Tracker
 
-from .conftest import REPO
+from .conftest import export_copy
 
-# The export's bound (exporter.verify_parity, manifest "parity.tolerance"): template features, cls logits, reg / 16.
-BOUND = 1e-4
+# The export's bound (manifest "parity.tolerance"), derived in ettrack.common.parity: features, cls logits, reg / 16.
+BOUND = FP32_BOUND
 # Box-for-box agreement of two fp32 trackers, as the fp32 rows of the bench hold them.
 FP32_IOU = 0.99
 PARITY_FRAMES = 12
@@ -149,6 +153,21 @@ def test_bf16_refused_without_native_support():
     assert "no BF16 capability" in bf16_refusal(True, {"FP32", "INT8"}, "some Xeon")
     assert bf16_refusal(None, {"FP32"}, "?") is not None
     assert bf16_refusal(True, {"FP32", "BF16"}, "Xeon") is None
+    # under a oneDNN cap below AVX512_CORE_BF16 OpenVINO still lists BF16, yet cannot run it natively
+    capped = bf16_refusal(True, {"FP32", "BF16"}, "Xeon", "AVX2")
+    assert "capped to AVX2" in capped and "ONEDNN_MAX_CPU_ISA" in capped and "\n" not in capped
+    assert bf16_refusal(True, {"FP32", "BF16"}, "Xeon", "AVX512_CORE_VNNI") is not None  # emulated there: 30x slower
+    assert bf16_refusal(True, {"FP32", "BF16"}, "Xeon", "AVX512_CORE_BF16") is None
+    assert bf16_refusal(True, {"FP32", "BF16"}, "Xeon", "AVX512_CORE_AMX") is None
+
+
+def test_the_isa_cap_is_read_as_onednn_reads_it():
+    assert onednn_isa_cap({}) is None
+    assert onednn_isa_cap({"ONEDNN_MAX_CPU_ISA": "avx2"}) == "AVX2"  # any case
+    assert onednn_isa_cap({"DNNL_MAX_CPU_ISA": "AVX512_CORE_VNNI"}) == "AVX512_CORE_VNNI"  # the older name
+    assert onednn_isa_cap({"ONEDNN_MAX_CPU_ISA": "AVX512_CORE_AMX", "DNNL_MAX_CPU_ISA": "AVX2"}) == "AVX512_CORE_AMX"
+    for uncapped in ("DEFAULT", "all", "FOO"):  # an unknown value caps nothing in oneDNN either
+        assert onednn_isa_cap({"ONEDNN_MAX_CPU_ISA": uncapped}) is None
 
 
 def test_cpu_flags_are_read_from_cpuinfo_text():
@@ -159,24 +178,76 @@ def test_cpu_flags_are_read_from_cpuinfo_text():
     assert summary.startswith(cpu.cpu_model()) and ("native bf16" in summary or "unknown" in summary)
 
 
-# ---- int8 (QDQ variant of an ettrack-export --int8 run) ----
+# ---- at the lowest ISA: oneDNN capped to AVX2 (what an AMD Zen 3 has), in a child process ----
 
-@pytest.fixture(scope="session")
-def int8_export(tmp_path_factory, bundled_clip):
-    """The demo weights exported with --int8 by the CLI (calibrated on 10 frames of the bundled clip)."""
-    pytest.importorskip("torch")
-    pytest.importorskip("onnxruntime.quantization")
-    out = tmp_path_factory.mktemp("ov_int8") / "export"
-    cmd = [str(Path(sys.executable).parent / "ettrack-export"), str(out), "--int8",
-           "--calibration", str(bundled_clip), "--calibration-frames", "10"]
-    done = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
-    assert done.returncode == 0, f"ettrack-export --int8 failed: {done.stderr[-2000:]}"
-    return out
+_CAPPED = textwrap.dedent("""
+    import json, sys
+    import numpy as np
+    from ettrack.common.geometry import iou
+    from ettrack.runtime import verification
+    from ettrack.runtime.boxes import read_ground_truth
+    from ettrack.runtime.loop import read_image_files, track_clip
+    from ettrack.runtime.openvino_backend import BackendUnavailableError, OpenVINOBackend, compare_backends
+    from ettrack.runtime.session import GraphPair, SessionConfig, load_backend
+    from ettrack.runtime.tracker import Tracker
+    export, crops, clip = sys.argv[1], np.load(sys.argv[2]), sys.argv[3]
+    ref = GraphPair.load(export, SessionConfig(threads=1))
+    ov = OpenVINOBackend.load(export, precision="fp32", threads=1)
+    searches = {int(k[1:]): crops[k] for k in crops.files if k.startswith("s")}
+    real = [compare_backends(ref, ov, crops["z"][:n], {s: c[:n] for s, c in searches.items()}, 16) for n in (1, 3)]
+    m = ov.manifest
+    export_crops = [compare_backends(ref, ov, z, s, 16) for z, s in verification.verification_crops((1, 3), (256, 288))]
+    frames = list(read_image_files(sorted(__import__("pathlib").Path(clip, "img").glob("*.jpg"))))
+    gt = read_ground_truth(clip + "/groundtruth_rect.txt")
+    a = track_clip(Tracker(backend=ref), frames, [gt[0]]).first_target
+    b = track_clip(Tracker(backend=ov), frames, [gt[0]]).first_target
+    try:
+        load_backend(export, "openvino", "bf16", threads=1, verify=False)
+        bf16 = None
+    except BackendUnavailableError as e:
+        bf16 = str(e)
+    import openvino
+    caps = openvino.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES")
+    print(json.dumps({"real": real, "export_crops": export_crops, "iou_min": float(iou(b, a).min()), "bf16": bf16,
+                      "capabilities": list(caps), "cap": verification.environment("openvino", ov)["onednn_max_cpu_isa"],
+                      "versions": ov.versions}))
+""")
 
 
 @needs_openvino
 @pytest.mark.slow
-def test_int8_qdq_graph_runs_and_tracks(int8_export, real_crops, clip):
+def test_fp32_parity_at_the_lowest_isa(demo_export, reference, ov_fp32, real_crops, bundled_clip, tmp_path):
+    """OpenVINO fp32 with oneDNN capped to AVX2 vs onnxruntime fp32 (MLAS, not capped by it): within the fp32
+    bound (common.parity.FP32_BOUND, whose derivation covers other kernels' summation orders), box for box on the
+    bundled clip; bf16 refused under the cap. The uncapped figures on the same crops are printed beside."""
+    templates, searches = real_crops
+    crops = tmp_path / "crops.npz"
+    np.savez(crops, z=templates, **{f"s{s}": c for s, c in searches.items()})
+    env = {**os.environ, "ONEDNN_MAX_CPU_ISA": "AVX2"}
+    done = subprocess.run([sys.executable, "-c", _CAPPED, str(demo_export), str(crops), str(bundled_clip)],
+                          capture_output=True, text=True, env=env, timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
+    capped = json.loads(done.stdout.splitlines()[-1])
+    uncapped = [_parity(reference, ov_fp32, real_crops, n) for n in (1, 3)]
+    print("OpenVINO fp32 vs onnxruntime fp32, max abs (network units), real crops N=1/N=3: uncapped",
+          [f["max_abs"] for f in uncapped], "capped to AVX2", [f["max_abs"] for f in capped["real"]],
+          "; export crops capped", [f["max_abs"] for f in capped["export_crops"]])
+    print("capped cases:", json.dumps(capped["real"][1]["cases"]))
+    print("capabilities under the cap:", capped["capabilities"], "versions:", capped["versions"])
+    assert capped["cap"] == "AVX2"
+    for figures in capped["real"] + capped["export_crops"]:
+        assert figures["max_abs"] <= FP32_BOUND, figures
+    assert capped["iou_min"] >= FP32_IOU, capped["iou_min"]
+    assert capped["bf16"] is not None and "capped to AVX2" in capped["bf16"], capped["bf16"]
+
+
+# ---- int8 (QDQ variant of an ettrack-export --int8 run) ----
+
+
+@needs_openvino
+@pytest.mark.slow
+def test_int8_qdq_graph_runs_and_tracks(demo_int8_export, real_crops, clip):
+    int8_export = demo_int8_export
     ref = GraphPair.load(int8_export, SessionConfig(threads=1))
     ort_int8 = GraphPair.load(int8_export, SessionConfig(threads=1), precision="int8")
     b = OpenVINOBackend.load(int8_export, precision="int8", threads=1)
@@ -223,9 +294,10 @@ def _copy_with(demo_export: Path, dest: Path, role: str, data: bytes) -> Path:
     """A copy of the export whose ``role`` graph is ``data``, the manifest's checksum updated to match."""
     from ettrack.common.util import sha256_file
 
-    shutil.copytree(demo_export, dest)
+    export_copy(demo_export, dest)
     raw = json.loads((dest / "manifest.json").read_text())
     path = dest / raw["graphs"][role]["file"]
+    path.unlink()  # a hard link to the session's graph: replaced, never written through
     path.write_bytes(data)
     raw["graphs"][role]["sha256"] = sha256_file(path)
     (dest / "manifest.json").write_text(json.dumps(raw))
