@@ -4,7 +4,15 @@ What a new user does: build the wheel, ``pip install`` it (the runtime only,
 then the ``export`` extra) and run every command from some other folder, so
 any default that resolves against the working directory, ``../shared`` or
 the checkout shows up here as a failure. The export the base install tracks
-is made beforehand with the repository's own environment (demo weights).
+is the session's ``demo_export`` (made with the repository's own environment).
+
+Kept cheap (it is the suite's longest test): the wheel is built once and
+installed once, into one environment that gets the ``export`` extra on top of
+the base install; pip does not byte-compile what it installs (``--no-compile``:
+Python compiles the few modules a command imports when it imports them); and
+the installed ``ettrack-export`` traces the graphs once, with ``--int8`` (the
+fp32 export, its parity check and the int8 variant in one run, as a user makes
+an int8 export), not once per precision.
 """
 
 from __future__ import annotations
@@ -20,9 +28,12 @@ from pathlib import Path
 
 import pytest
 
+from .bounds import FP32_BOUND
 from .conftest import REPO
 
 pytestmark = pytest.mark.slow
+# Every install: quiet, no byte-compiling of the installed files (torch alone is ~15,000 of them).
+PIP_FLAGS = ("--quiet", "--no-compile")
 
 PACKAGE_DATA = ("ettrack/runtime/data/orbit/groundtruth_rect.txt", "ettrack/runtime/data/orbit/img/0001.jpg",
                 "ettrack/model/weights/ettrack_demo.pth")
@@ -62,7 +73,10 @@ def timings() -> dict[str, float]:
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory: pytest.TempPathFactory, timings) -> Path:
     out = tmp_path_factory.mktemp("wheel")
-    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--quiet", "-w", out, REPO], out, 300, log=timings)
+    # --no-build-isolation: the checkout's setuptools (>= 68, as pyproject.toml's build-system asks) builds it, instead of
+    # a throw-away build environment installed for this one build; the wheel is the same backend's.
+    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "--quiet", "-w", out, REPO], out,
+         300, log=timings)
     (whl,) = out.glob("ettrack-*.whl")
     return whl
 
@@ -80,7 +94,7 @@ def base_venv(wheel: Path, outside: Path, demo_export: Path, timings) -> dict:
     """A new environment with the base install, what it can import, and ``ettrack-track`` run in it."""
     venv = outside.parent / "venv"
     _run([sys.executable, "-m", "venv", venv], outside, 180, log=timings)
-    _run([venv / "bin" / "python", "-m", "pip", "install", "--quiet", wheel], outside, 400, _env(venv), timings)
+    _run([venv / "bin" / "python", "-m", "pip", "install", *PIP_FLAGS, wheel], outside, 400, _env(venv), timings)
     found = json.loads(_installed(venv, outside, (
         "import importlib.util, json, ettrack.runtime\nfrom ettrack.runtime.data import BUNDLED_CLIP\n"
         "print(json.dumps({'runtime': ettrack.runtime.__file__, 'clip': str(BUNDLED_CLIP), **{m: "
@@ -109,31 +123,31 @@ def test_base_install_tracks_without_torch(base_venv):
 def export_venv(base_venv: dict, wheel: Path, outside: Path, timings) -> Path:
     """The same environment with the ``export`` extra added (torch pinned to the CPU build on this disk)."""
     venv = base_venv["venv"]
-    _run([venv / "bin" / "python", "-m", "pip", "install", "--quiet", "-c", REPO / "constraints.txt",
+    _run([venv / "bin" / "python", "-m", "pip", "install", *PIP_FLAGS, "-c", REPO / "constraints.txt",
           f"{wheel}[export]"], outside, 600, _env(venv), timings)
     return venv
 
 
 def test_export_extra_every_command_from_outside(export_venv, outside, timings):
-    """ettrack-export (fp32, then --int8 on the bundled clip by default), -track, -bench --quick, -eval."""
+    """ettrack-export --int8 (calibrated on the bundled clip by default), -track, -bench --quick, -eval."""
     venv, env = export_venv, _env(export_venv)
     bin_ = venv / "bin"
     clip = Path(_installed(venv, outside, "from ettrack.runtime.data import BUNDLED_CLIP; print(BUNDLED_CLIP)"))
     assert clip.is_relative_to(venv)
     out = outside / "onnx"
 
-    _run([bin_ / "ettrack-export", out], outside, 400, env, timings)
+    # No checkpoint: the installed demo weights; no --calibration: the installed bundled clip (12 frames keep it short).
+    # One trace of the graphs; the fp32 parity check runs in the new environment, then the int8 variant is added.
+    done = _run([bin_ / "ettrack-export", out, "--int8", "--calibration-frames", "12"], outside, 900, env, timings)
+    assert "no checkpoint given: exporting the demo weights" in done.stderr
     manifest = json.loads((out / "manifest.json").read_text())
     assert (out / "template.onnx").is_file() and (out / "search.onnx").is_file()
-    assert "int8" not in manifest.get("variants", {})
-
-    # The clip is the default one; --calibration-frames keeps the test short and the parity check of these
-    # same weights has just run.
-    _run([bin_ / "ettrack-export", out, "--int8", "--calibration-frames", "12", "--no-verify"], outside, 500, env,
-         timings)
-    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["parity"]["passed"] and manifest["parity"]["max_abs"] <= FP32_BOUND
+    assert manifest["checkpoint"]["file"] == "ettrack_demo.pth"
     assert "int8" in manifest["variants"]
     assert (out / manifest["variants"]["int8"]["search"]["file"]).is_file()
+    sources = manifest["variants"]["int8"]["calibration"]["sources"]
+    assert [s["source"] for s in sources] == [str(clip)] and sources[0]["frames"] == 12  # the installed clip
 
     _run([bin_ / "ettrack-track", "--onnx", out, clip, "--precision", "int8", "--max-frames", "10",
           "--output", outside / "boxes.txt", "--json", outside / "track.jsonl", "--no-progress"],
