@@ -10,17 +10,28 @@ SHARED ?= ../shared
 
 setup: $(STAMP)
 
-# torch is pinned through constraints.txt (the CPU build on these machines' disk), not in pyproject.toml.
-# Every extra: the suite generates clips with the training generator (its skimage photographs included).
+# torch is pinned through constraints.txt (its CPU build, torch==2.13.0+cpu), not in pyproject.toml.
+# Every extra, for the tests: the suite generates clips with the training generator (its skimage photographs
+# included), runs ettrack-vot, the Ray runner and the OpenVINO backend.
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet -c constraints.txt -e '.[export,dev,plot,vot,openvino,ray,train]'
 	touch $(STAMP)
 
+# What the demo needs and no more: the runtime and the export extra (torch's CPU build, onnx). A venv that
+# `make setup` already filled has it all: nothing is installed again.
+DEMO_STAMP := $(VENV)/.demo-installed
+
+$(DEMO_STAMP): pyproject.toml constraints.txt
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	if [ $(STAMP) -nt pyproject.toml ] && [ $(STAMP) -nt constraints.txt ]; then :; else \
+		$(PY) -m pip install --quiet -c constraints.txt -e '.[export]'; fi
+	touch $(DEMO_STAMP)
+
 # The demo: export the demo weights shipped with ettrack (model/weights/ettrack_demo.pth, trained on
 # synthetic data by `make train-demo`; ettrack-export's default when no checkpoint is given) and track
 # the bundled clip runtime/data/orbit, which the training never saw.
-demo: setup
+demo: $(DEMO_STAMP)
 	$(VENV)/bin/ettrack-export $(DEMO)/onnx
 	$(VENV)/bin/ettrack-track --onnx $(DEMO)/onnx runtime/data/orbit \
 		--output $(DEMO)/boxes.txt --json $(DEMO)/track.jsonl --output-video $(DEMO)/annotated.mp4
