@@ -3,6 +3,10 @@
 Without CKPT the embedded default is exported: ettrack's demo weights
 (``ettrack.model.DEMO_WEIGHTS``, trained on synthetic data by ``make train-demo``),
 with a notice saying so.
+
+The command needs the ``export`` extra (torch, onnx, onnxscript); on a base
+install it says which extra to install and exits 2. ``--help`` and
+``--version`` work without it: the exporter is imported only when a command runs.
 """
 
 from __future__ import annotations
@@ -13,13 +17,24 @@ from pathlib import Path
 import click
 
 from ettrack.common.errors import EttrackError
+from ettrack.common.util import optional_import
+from ettrack.runtime.cli_options import version_option
 from ettrack.runtime.session import BACKEND_PRECISIONS, BACKENDS, load_backend
 from ettrack.runtime.verification import REFERENCE
 
-from .exporter import ExportConfig, ExportError, run_export
+PROG = "ettrack-export"
+#: What ``torch.onnx.export(dynamo=True)`` and the checks need: the ``export`` extra.
+EXPORT_MODULES = ("torch", "onnx", "onnxscript")
+
+
+def require_export_extra() -> None:
+    """A :class:`~ettrack.common.errors.MissingExtraError` naming the ``export`` extra unless its modules import."""
+    for module in EXPORT_MODULES:
+        optional_import(module, "export", PROG)
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
+@version_option(PROG)
 @click.argument("paths", nargs=-1, required=True, metavar="[CHECKPOINT] OUT_DIR", type=click.Path(path_type=Path))
 @click.option("--no-verify", is_flag=True, help="Skip the onnxruntime-vs-PyTorch parity check.")
 @click.option("--color", type=click.Choice(["bgr", "rgb"]), default="bgr", show_default=True,
@@ -45,6 +60,9 @@ def main(paths: tuple[Path, ...], no_verify: bool, color: str, int8: bool,
     synthetic data: for trying the tools; export the official checkpoint for real use).
     """
     try:
+        require_export_extra()
+        from .exporter import ExportConfig, ExportError, run_export
+
         if len(paths) > 2:
             raise ExportError(f"expected [CHECKPOINT] OUT_DIR, got {len(paths)} paths")
         if len(paths) == 2:
@@ -56,7 +74,7 @@ def main(paths: tuple[Path, ...], no_verify: bool, color: str, int8: bool,
             if not checkpoint.is_file():
                 raise ExportError(f"no checkpoint given and the demo weights are not installed ({checkpoint}); "
                                   "give the checkpoint to export")
-            click.echo(f"ettrack-export: no checkpoint given: exporting the demo weights ({checkpoint})", err=True)
+            click.echo(f"{PROG}: no checkpoint given: exporting the demo weights ({checkpoint})", err=True)
         config = ExportConfig(checkpoint=checkpoint, out_dir=out_dir, color=color, verify=not no_verify)
         if "openvino" in verify_backends:  # a missing extra is reported now, not after the export
             from ettrack.runtime.openvino_backend import import_openvino
@@ -84,7 +102,7 @@ def main(paths: tuple[Path, ...], no_verify: bool, color: str, int8: bool,
         checked = [verify_backend(out_dir, name, precision) for name in dict.fromkeys(verify_backends)
                    for precision in BACKEND_PRECISIONS[name] if (name, precision) != REFERENCE]
     except EttrackError as e:
-        click.echo(f"ettrack-export: error: {e}", err=True)
+        click.echo(f"{PROG}: error: {e}", err=True)
         sys.exit(e.exit_code)
     parity = manifest["parity"]
     figure = "skipped" if parity.get("skipped") else f"max abs {parity['max_abs']:.3g}"
@@ -110,6 +128,8 @@ def verify_backend(out_dir: Path, backend: str, precision: str) -> str:
     from ettrack.runtime.openvino_backend import BackendUnavailableError
     from ettrack.runtime.verification import BackendMismatchError, describe, ensure_verified
 
+    from .exporter import ExportError
+
     key = f"{backend}/{precision}"
     if precision == "int8" and "int8" not in load_manifest(out_dir, verify_files=False).variants:
         return f"{key}: not checked: the export has no int8 variant (--int8 adds it)"
@@ -121,7 +141,7 @@ def verify_backend(out_dir: Path, backend: str, precision: str) -> str:
         raise
     try:
         entry = ensure_verified(out_dir, loaded, backend, precision, force=True,
-                                notify=lambda m: click.echo(f"ettrack-export: {m}", err=True))
+                                notify=lambda m: click.echo(f"{PROG}: {m}", err=True))
     except BackendMismatchError as e:
         raise ExportError(f"{e} (the export in {out_dir} is complete; the figures are in its manifest)") from None
     return f"{key}: {describe(entry)}"

@@ -22,30 +22,37 @@ import onnxruntime as ort
 import torch
 from torch.export import Dim
 
-from ettrack.common.errors import EttrackError
 from ettrack.common.params import IMAGENET_MEAN_RGB, IMAGENET_STD_RGB, TrackerParams
-from ettrack.common.util import sha256_file
+from ettrack.common.parity import FP32_BOUND, case_figures, summarise
+from ettrack.common.util import ettrack_version, sha256_file
 from ettrack.model import ETTrack, checkpoint_note, load_model
 from ettrack.model.preprocess import normalise
-from ettrack.runtime.manifest import EXPORT_ID_KEY, FORMAT_VERSION, GRAPH_ROLE_KEY, MANIFEST_NAME
+from ettrack.runtime.manifest import FORMAT_VERSION, MANIFEST_NAME, write_manifest
 from ettrack.runtime.session import SessionConfig
 from ettrack.runtime.verification import verification_crops
 
+from .graphs import (
+    CLS_OUT,
+    REG_OUT,
+    SEARCH_FEATURES_IN,
+    SEARCH_FILE,
+    SEARCH_IN,
+    TEMPLATE_FILE,
+    TEMPLATE_IN,
+    TEMPLATE_OUT,
+    ExportError,
+    graph_spec,
+    stamp_graph,
+)
 from .macs import count_macs
 from .progress import Progress, progress_step, stderr_progress
 from .rewrite import SearchGraph, TemplateGraph
 
+__all__ = ["EXPORTER", "OPSET", "ExportConfig", "ExportError", "build_manifest", "export_search", "export_template",
+           "graph_macs", "previous_files", "quiet_torch_export", "remove_stale_files", "run_export", "verify_parity"]
+
 OPSET = 18
 EXPORTER = "torch.onnx.export(dynamo=True)"
-PARITY_TOLERANCE = 1e-4
-TEMPLATE_FILE, SEARCH_FILE = "template.onnx", "search.onnx"
-TEMPLATE_IN, TEMPLATE_OUT = "template", "template_features"
-SEARCH_FEATURES_IN, SEARCH_IN = "template_features", "search"
-CLS_OUT, REG_OUT = "cls", "reg"
-
-
-class ExportError(EttrackError):
-    """Export could not be completed (unwritable folder, failed checks, parity over tolerance)."""
 
 
 @dataclass
@@ -55,7 +62,7 @@ class ExportConfig:
     color: str = "bgr"
     verify: bool = True
     verify_batches: tuple[int, ...] = (1, 3)
-    tolerance: float = PARITY_TOLERANCE
+    tolerance: float = FP32_BOUND  # PyTorch vs onnxruntime fp32, in the network's units (its derivation: common.parity)
     params: TrackerParams = field(default_factory=TrackerParams)
 
     @property
@@ -77,21 +84,6 @@ def quiet_torch_export() -> Iterator[None]:
     finally:
         for lg, lv in zip(loggers, levels, strict=True):
             lg.setLevel(lv)
-
-
-def _dims(value_info: onnx.ValueInfoProto) -> list[int | str]:
-    return [d.dim_param or d.dim_value for d in value_info.type.tensor_type.shape.dim]
-
-
-def stamp_graph(path: Path, export_id: str, role: str) -> None:
-    """Record the export id in the graph's metadata so a mixed template/search pair is caught."""
-    model = onnx.load(path)
-    del model.metadata_props[:]
-    for k, v in ((EXPORT_ID_KEY, export_id), (GRAPH_ROLE_KEY, role)):
-        entry = model.metadata_props.add()
-        entry.key, entry.value = k, v
-    model.producer_name = "ettrack"
-    onnx.save(model, path)
 
 
 def export_template(model: ETTrack, path: Path, color: str) -> None:
@@ -123,14 +115,22 @@ def export_search(model: ETTrack, path: Path, color: str) -> None:
 def verify_parity(
     model: ETTrack, template_path: Path, search_path: Path, config: ExportConfig
 ) -> dict[str, Any]:
-    """onnxruntime vs the faithful PyTorch model on seeded crops at every N and search size."""
+    """onnxruntime vs the faithful PyTorch model on seeded crops at every N and search size.
+
+    The figures and the verdict are :mod:`ettrack.common.parity`'s, the one
+    comparison of two backends: template features, cls logits and reg divided
+    by the stride (the box conv's own output; reg in pixels would put the bound
+    at float32's relative precision), against ``config.tolerance``
+    (:data:`~ettrack.common.parity.FP32_BOUND` by default). The result is the
+    manifest's ``parity`` record: ``tolerance``, ``max_abs``, ``passed``,
+    ``units`` and one ``cases`` entry per N and search size.
+    """
     opts = SessionConfig().options()  # the runtime's settings; the files are not in a manifest yet
     t_sess = ort.InferenceSession(str(template_path), opts, providers=["CPUExecutionProvider"])
     s_sess = ort.InferenceSession(str(search_path), opts, providers=["CPUExecutionProvider"])
-    figures: list[dict[str, Any]] = []
+    cases: list[dict[str, Any]] = []
     # the runtime draws the same crops to check its other backends against onnxruntime (runtime.verification)
     for z, searches in verification_crops(config.verify_batches, config.search_sizes):
-        n = z.shape[0]
         with torch.no_grad():
             zf_ref = model.template(normalise(z, config.color))
         (zf,) = t_sess.run(None, {TEMPLATE_IN: z})
@@ -138,35 +138,11 @@ def verify_parity(
             with torch.no_grad():
                 cls_ref, reg_ref = model.track(zf_ref, normalise(x, config.color))
             cls, reg = s_sess.run(None, {SEARCH_FEATURES_IN: zf, SEARCH_IN: x})
-            figures.append({
-                "batch": n,
-                "search_size": size,
-                "template_features_max_abs": float(np.abs(zf - zf_ref.numpy()).max()),
-                "cls_max_abs": float(np.abs(cls - cls_ref.numpy()).max()),
-                "reg_max_abs": float(np.abs(reg - reg_ref.numpy()).max()),
-            })
-    # The bound is on what the network computes: features, cls logits and the box conv's output. reg is that
-    # output times the stride (search px, values up to ~100 on trained weights), so it is compared divided by it;
-    # a bound of 1e-4 px would sit at float32's relative precision (~1e-6 of 100) and fail on other CPUs' kernels.
-    stride = float(model.stride)
-    worst = max(max(f["template_features_max_abs"], f["cls_max_abs"], f["reg_max_abs"] / stride) for f in figures)
-    return {"tolerance": config.tolerance, "max_abs": worst, "passed": worst <= config.tolerance,
-            "units": f"template features, cls logits, reg / {stride:g} (reg_max_abs in search px)", "cases": figures}
-
-
-def _tensor_specs(model: onnx.ModelProto, which: str, layouts: dict[str, str]) -> list[dict[str, Any]]:
-    items = model.graph.input if which == "inputs" else model.graph.output
-    out = []
-    for vi in items:
-        dtype = onnx.helper.tensor_dtype_to_np_dtype(vi.type.tensor_type.elem_type).name
-        out.append({"name": vi.name, "dtype": dtype, "shape": _dims(vi), "layout": layouts[vi.name]})
-    return out
-
-
-LAYOUTS = {
-    TEMPLATE_IN: "NHWC", SEARCH_IN: "NHWC", TEMPLATE_OUT: "NCHW", SEARCH_FEATURES_IN: "NCHW",
-    CLS_OUT: "NCHW", REG_OUT: "NCHW",
-}
+            reference = {"template_features": zf_ref.numpy(), "cls": cls_ref.numpy(), "reg": reg_ref.numpy()}
+            cases.append(case_figures(reference, {"template_features": zf, "cls": cls, "reg": reg},
+                                      batch=int(z.shape[0]), search_size=int(size)))
+    figures = summarise(cases, float(model.stride), config.tolerance)
+    return {k: figures[k] for k in ("tolerance", "max_abs", "passed", "units", "cases")}
 
 
 def _checkpoint_entry(path: Path) -> dict[str, Any]:
@@ -176,17 +152,6 @@ def _checkpoint_entry(path: Path) -> dict[str, Any]:
     if note:
         entry["note"] = note
     return entry
-
-
-def graph_spec(path: Path) -> dict[str, Any]:
-    """The manifest entry of one graph file: name, sha256, inputs and outputs (dtype, shape, layout)."""
-    m = onnx.load(path, load_external_data=False)
-    return {
-        "file": path.name,
-        "sha256": sha256_file(path),
-        "inputs": _tensor_specs(m, "inputs", LAYOUTS),
-        "outputs": _tensor_specs(m, "outputs", LAYOUTS),
-    }
 
 
 def build_manifest(
@@ -225,7 +190,7 @@ def build_manifest(
         "checkpoint": _checkpoint_entry(config.checkpoint),
         "exporter": {"api": EXPORTER, "opset": OPSET},
         "versions": {
-            "ettrack": _ettrack_version(),
+            "ettrack": ettrack_version(),
             "torch": torch.__version__,
             "onnx": onnx.__version__,
             "onnxruntime": ort.__version__,
@@ -246,15 +211,6 @@ def graph_macs(template_path: Path, search_path: Path, sizes: tuple[int, ...]) -
     return out
 
 
-def _ettrack_version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("ettrack")
-    except PackageNotFoundError:
-        return "unknown"
-
-
 def _prepare_out_dir(out_dir: Path) -> None:
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -264,17 +220,79 @@ def _prepare_out_dir(out_dir: Path) -> None:
         raise ExportError(f"cannot write to output folder {out_dir}: {e.strerror or e}") from None
 
 
+def previous_files(out_dir: Path) -> dict[str, dict[str, str]]:
+    """The files an earlier export's manifest in ``out_dir`` names: ``{file: {"sha256", "what"}}``; ``{}`` if none.
+
+    ``what`` says whose file it is (``"fp32 graphs"``, ``"int8 variant"``).
+    Only plain file names inside the folder count; a manifest that cannot be
+    read recognises nothing, so nothing of it is ever removed.
+    """
+    try:
+        raw = json.loads((out_dir / MANIFEST_NAME).read_text())
+    except (OSError, ValueError):
+        return {}
+    if not isinstance(raw, dict):
+        return {}
+    groups: list[tuple[str, Any]] = [("fp32 graphs", raw.get("graphs"))]
+    variants = raw.get("variants")
+    if isinstance(variants, dict):
+        groups += [(f"{name} variant", v) for name, v in variants.items()]
+    found: dict[str, dict[str, str]] = {}
+    for what, entry in groups:
+        if not isinstance(entry, dict):
+            continue
+        for role in ("template", "search"):
+            spec = entry.get(role)
+            name = spec.get("file") if isinstance(spec, dict) else None
+            sha = spec.get("sha256") if isinstance(spec, dict) else None
+            if (isinstance(name, str) and isinstance(sha, str) and name == Path(name).name
+                    and not name.startswith(".") and name != MANIFEST_NAME):
+                found.setdefault(name, {"sha256": sha, "what": what})
+    return found
+
+
+def remove_stale_files(out_dir: Path, previous: dict[str, dict[str, str]], kept: set[str],
+                       progress: Progress) -> list[str]:
+    """Remove the files of ``previous`` (:func:`previous_files`) that the new export does not use; returns their names.
+
+    Re-exporting into an old folder would otherwise leave its int8 variant
+    (``search.int8.onnx``, 24 MB) behind, belonging to graphs that no longer
+    exist and named by no manifest. Only a file whose sha256 is still the one
+    the old manifest recorded is ettrack's own and removed; anything else of
+    that name is left, and each outcome is one progress line.
+    """
+    removed: list[tuple[str, str, int]] = []  # (whose, name, bytes)
+    for name, info in previous.items():
+        path = out_dir / name
+        if name in kept or not path.is_file():
+            continue
+        if sha256_file(path) != info["sha256"]:
+            progress(f"      left {name}: the old manifest named it, but the file has changed since (not removed)")
+            continue
+        size = path.stat().st_size
+        path.unlink()
+        removed.append((info["what"], name, size))
+    for what in dict.fromkeys(w for w, _, _ in removed):
+        files = ", ".join(f"{n} ({b / 1e6:.1f} MB)" for w, n, b in removed if w == what)
+        progress(f"      removed the previous export's {what}: {files} (made for the graphs this export replaced)")
+    return [n for _, n, _ in removed]
+
+
 def run_export(config: ExportConfig, progress: Progress = stderr_progress) -> dict[str, Any]:
     """The whole ``ettrack-export`` job; returns the manifest it wrote.
 
     Graphs are written to temporary names and moved into place only after they
-    pass every check, so a failed export never leaves a half-valid folder.
+    pass every check, so a failed export never leaves a half-valid folder. The
+    manifest is replaced atomically; then the files of an earlier export in
+    the folder that the new one does not use (an old int8 variant) are removed
+    (:func:`remove_stale_files`).
     """
     total = 6 if config.verify else 5
     out_dir = config.out_dir
     with progress_step(progress, 1, total, f"loading checkpoint {config.checkpoint}"):
+        model = load_model(config.checkpoint)  # first: a bad checkpoint leaves no new folder behind
         _prepare_out_dir(out_dir)
-        model = load_model(config.checkpoint)
+    previous = previous_files(out_dir)
     export_id = uuid.uuid4().hex
     tmp_t, tmp_s = out_dir / f".{TEMPLATE_FILE}.tmp", out_dir / f".{SEARCH_FILE}.tmp"
     try:
@@ -292,7 +310,8 @@ def run_export(config: ExportConfig, progress: Progress = stderr_progress) -> di
             with progress_step(progress, 5, total, "verifying onnxruntime against PyTorch (N=%s, sizes %s)" % (
                     ",".join(map(str, config.verify_batches)), ",".join(map(str, config.search_sizes)))):
                 parity = verify_parity(model, tmp_t, tmp_s, config)
-            progress(f"      max abs difference {parity['max_abs']:.3g} (tolerance {config.tolerance:g})")
+            progress(f"      max abs difference {parity['max_abs']:.3g} (tolerance {config.tolerance:g}, "
+                     f"{parity['units']})")
             if not parity["passed"]:
                 worst = ", ".join(
                     f"N={c['batch']} S={c['search_size']}: features {c['template_features_max_abs']:.3g}, "
@@ -307,8 +326,9 @@ def run_export(config: ExportConfig, progress: Progress = stderr_progress) -> di
             os.replace(tmp_t, t_path)
             os.replace(tmp_s, s_path)
             manifest = build_manifest(config, export_id, t_path, s_path, parity)
-            (out_dir / MANIFEST_NAME).write_text(json.dumps(manifest, indent=2) + "\n")
+            write_manifest(out_dir, manifest)
     finally:
         for p in (tmp_t, tmp_s):
             p.unlink(missing_ok=True)
+    remove_stale_files(out_dir, previous, {TEMPLATE_FILE, SEARCH_FILE}, progress)
     return manifest

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pickle
-import zipfile
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -35,18 +35,61 @@ def strip_module_prefix(state: Mapping[str, torch.Tensor], prefix: str = "module
     return dict(state)
 
 
+#: How a file torch.save wrote begins: a zip archive (torch >= 1.6) or the legacy format's pickle (protocol 2+).
+_ZIP_MAGIC, _PICKLE_MAGIC = b"PK\x03\x04", b"\x80"
+
+
+def _one_line(text: str, limit: int = 200) -> str:
+    first = " ".join(text.split())
+    return first if len(first) <= limit else first[: limit - 3] + "..."
+
+
 def _load(path: str | Path) -> object:
-    """``torch.load(path, weights_only=True)``, with a CheckpointError naming what is wrong with the file."""
+    """``torch.load(path, weights_only=True)``, with a one-line CheckpointError naming what is wrong with the file.
+
+    A file that does not begin as torch.save writes it (a text file, an image,
+    an ONNX graph) is named as such before torch sees it: torch's unpickler
+    answers those with whatever its parser hit (``KeyError: 101`` for a text
+    file). Any failure of torch.load itself is reported by its first sentence,
+    since a corrupt archive can surface as any exception type.
+    """
     path = Path(path)
+    if path.is_dir():
+        raise CheckpointError(f"checkpoint {path} is a folder, not a .pth file")
     if not path.is_file():
         raise CheckpointError(f"checkpoint not found: {path}")
-    if path.stat().st_size == 0:
-        raise CheckpointError(f"checkpoint is empty: {path}")
     try:
-        return torch.load(path, map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, zipfile.BadZipFile, RuntimeError, EOFError, ValueError, OSError) as e:
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise CheckpointError(f"cannot read checkpoint {path}: {first}") from None
+        with open(path, "rb") as f:
+            head = f.read(64)
+    except OSError as e:
+        raise CheckpointError(f"cannot read checkpoint {path}: {e.strerror or e}") from None
+    if not head:
+        raise CheckpointError(f"checkpoint is empty: {path}")
+    if not (head.startswith(_ZIP_MAGIC) or head.startswith(_PICKLE_MAGIC)):
+        kind = "a text file" if _looks_like_text(head) else "not a file torch.save wrote"
+        raise CheckpointError(f"{path} is not a PyTorch checkpoint ({kind}, beginning {head[:16]!r})")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # e.g. "Detected pickle protocol 4": the outcome is what matters
+            return torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as e:
+        reason = str(e)
+        if "Weights only load failed" in reason:
+            detail = reason.split("WeightsUnpickler error:", 1)[-1].split("Check the documentation", 1)[0]
+            raise CheckpointError(f"cannot read checkpoint {path}: it holds Python objects other than tensors and "
+                                  f"plain containers, which are not loaded ({_one_line(detail, 120)})") from None
+        raise CheckpointError(f"cannot read checkpoint {path}: {_one_line(reason) or 'corrupt pickle'}") from None
+    except Exception as e:  # a damaged archive can raise any type (KeyError, IndexError, ...); the message names it
+        raise CheckpointError(f"cannot read checkpoint {path} (corrupt or truncated?): "
+                              f"{_one_line(str(e)) or type(e).__name__}") from None
+
+
+def _looks_like_text(head: bytes) -> bool:
+    try:
+        text = head.decode("utf-8")
+    except UnicodeDecodeError:  # may also be UTF-8 cut mid-character at 64 bytes: then "not torch.save's" is still true
+        return False
+    return all(c.isprintable() or c.isspace() for c in text)
 
 
 def read_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
