@@ -29,11 +29,12 @@ from pathlib import Path
 import click
 
 from ettrack.common.errors import EttrackError, InputError
-from ettrack.common.util import timing_stats
+from ettrack.common.util import timing_stats, write_atomic
 from ettrack.eval.metrics import iou
 from ettrack.eval.peers import PeerSpec, PeerTracker, parse_peer
 from ettrack.export.recording import RecordingBackend
 from ettrack.runtime.boxes import parse_box
+from ettrack.runtime.cli_options import check_output_folders, mkdirs_option, verify_option, version_option
 from ettrack.runtime.data import BUNDLED_CLIP
 from ettrack.runtime.manifest import load_manifest
 from ettrack.runtime.openvino_backend import BackendUnavailableError, import_openvino
@@ -52,6 +53,7 @@ class Plan:
     threads: tuple[int, ...] = (1, 2)
     backends: tuple[str, ...] = ()  # only these backends' rows (empty: all that run here)
     precisions: tuple[str, ...] = ()  # only these precisions (empty: all)
+    verify: bool = True  # the first-use check of each backend/precision (--no-verify skips it)
 
     @classmethod
     def quick(cls) -> "Plan":
@@ -183,7 +185,8 @@ def _backend_variants(onnx_dir: Path, manifest, plan: Plan, notes: list[str], lo
             for i, t in enumerate(plan.threads):
                 log(f"loading {backend} {precision}, {t} thread(s) ...")
                 try:
-                    backend_obj = load_backend(onnx_dir, backend, precision, threads=t, verify=i == 0, notify=log)
+                    backend_obj = load_backend(onnx_dir, backend, precision, threads=t, verify=plan.verify and i == 0,
+                                               notify=log)
                 except BackendUnavailableError as e:  # bf16 on a CPU without native bf16
                     if precision in named_p:
                         raise
@@ -222,7 +225,7 @@ def run_bench(onnx_dir: Path, checkpoint: Path | None, clip: M.Clip, clip_path: 
     rows: list[dict] = [{"variant": v.name, "threads": v.threads} for v in variants]
 
     log(f"tracking {len(clip.frames)} frames, {len(variants)} rows and {len(peers)} peer(s) interleaved ...")
-    trackers = [Tracker(backend=v.recorder) for v in variants] + [PeerTracker(spec) for spec in peers]
+    trackers = [Tracker(v.recorder) for v in variants] + [PeerTracker(spec) for spec in peers]
     runs = M.track_interleaved(trackers, clip.frames, [clip.init_box], [*activate, *([None] * len(peers))])
     for v, row, run in zip(variants, rows, runs[: len(variants)], strict=True):
         row["track"] = {"search_size": int(v.recorder.searches[0][1].shape[0]), **M.tracking_figures(run)}
@@ -251,7 +254,7 @@ def run_bench(onnx_dir: Path, checkpoint: Path | None, clip: M.Clip, clip_path: 
 
     for k in plan.batch_sizes:
         log(f"multi-target throughput, K={k}, interleaved ...")
-        figs = M.multi_target_throughput([lambda b=v.backend: MultiTracker(backend=b) for v in variants], clip, k,
+        figs = M.multi_target_throughput([lambda b=v.backend: MultiTracker(b) for v in variants], clip, k,
                                          plan.batch_frames, activate)
         for row, fig in zip(rows, figs, strict=True):
             row.setdefault("multi_target", {})[str(k)] = fig["targets_per_s"]
@@ -282,7 +285,7 @@ def run_bench(onnx_dir: Path, checkpoint: Path | None, clip: M.Clip, clip_path: 
                 fps / best_fps["onnx-fp32"])
     if soak_frames:
         log(f"soak: {soak_frames} frames ...")
-        result["soak"] = M.soak(Tracker(onnx_dir), clip, soak_frames)
+        result["soak"] = M.soak(Tracker.from_export(onnx_dir), clip, soak_frames)
     return result
 
 
@@ -297,6 +300,7 @@ def parse_threads(text: str) -> tuple[int, ...]:
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
+@version_option("ettrack-bench")
 @click.option("--onnx", "onnx_dir", required=True, type=click.Path(path_type=Path), help="ettrack-export folder.")
 @click.option("--checkpoint", type=click.Path(path_type=Path), help="The checkpoint, for the PyTorch rows.")
 @click.option("--clip", type=click.Path(path_type=Path), help="Video or sequence folder (default: the bundled clip "
@@ -305,6 +309,7 @@ def parse_threads(text: str) -> tuple[int, ...]:
 @click.option("--quick", is_flag=True, help="Short mode for CI: fewer repeats, frames and batch sizes.")
 @click.option("--json", "json_path", type=click.Path(path_type=Path), help="Write every figure here.")
 @click.option("--markdown", "md_path", type=click.Path(path_type=Path), help="Write the table here too.")
+@mkdirs_option
 @click.option("--soak", "soak_frames", type=click.IntRange(min=1),
               help="Also run N frames through one tracker and report memory.")
 @click.option("--threads", "threads_csv", default="1,2", show_default=True,
@@ -317,16 +322,18 @@ def parse_threads(text: str) -> tuple[int, ...]:
 @click.option("--precision", "precisions", multiple=True, type=click.Choice(PRECISIONS),
               help="Only this precision's rows (repeatable; default: every one the backends, the export and the CPU "
                    "offer).")
+@verify_option
 def main(onnx_dir: Path, checkpoint: Path | None, clip: Path | None, bbox: str | None, quick: bool,
-         json_path: Path | None, md_path: Path | None, soak_frames: int | None, threads_csv: str,
-         peer_specs: tuple[str, ...], backends: tuple[str, ...], precisions: tuple[str, ...]) -> None:
+         json_path: Path | None, md_path: Path | None, mkdirs: bool, soak_frames: int | None, threads_csv: str,
+         peer_specs: tuple[str, ...], backends: tuple[str, ...], precisions: tuple[str, ...], no_verify: bool) -> None:
     """Benchmark PyTorch vs the ONNX variants: parity and speed, side by side."""
     try:
+        check_output_folders({"--json": json_path, "--markdown": md_path}, mkdirs)  # before minutes of measuring
         peers = list({spec.kind: spec for spec in map(parse_peer, peer_specs)}.values())  # one per kind, the last
         if checkpoint is not None and not checkpoint.is_file():
             raise InputError(f"checkpoint not found: {checkpoint}")
         plan = dataclasses.replace(Plan.quick() if quick else Plan.full(), threads=parse_threads(threads_csv),
-                                   backends=backends, precisions=precisions)
+                                   backends=backends, precisions=precisions, verify=not no_verify)
         load_manifest(onnx_dir)  # a bad export folder is reported before the clip is decoded
         clip_path = clip or BUNDLED_CLIP
         loaded = M.load_clip(clip_path, parse_box(bbox) if bbox else None, max_frames=plan.clip_frames)
@@ -339,8 +346,11 @@ def main(onnx_dir: Path, checkpoint: Path | None, clip: Path | None, bbox: str |
     click.echo(text)
     for path, content in ((json_path, json.dumps(result, indent=2) + "\n"), (md_path, text)):
         if path is not None:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(content)
+            try:
+                write_atomic(path, content)
+            except OSError as e:  # the table is on stdout above: the figures are not lost
+                click.echo(f"ettrack-bench: error: cannot write {path}: {e.strerror or e}", err=True)
+                sys.exit(2)
 
 
 if __name__ == "__main__":

@@ -31,7 +31,8 @@ import numpy as np
 
 from ettrack.common.errors import EttrackError, InputError
 from ettrack.common.geometry import Box, polygon_to_box
-from ettrack.runtime.session import BACKENDS, PRECISIONS, load_backend
+from ettrack.runtime.cli_options import backend_options, verify_option, version_option
+from ettrack.runtime.session import load_backend
 from ettrack.runtime.tracker import Tracker
 
 PROG = "ettrack-vot"
@@ -215,22 +216,21 @@ def _close(server: Any, trax: Any, reason: str | None = None) -> None:
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
+@version_option(PROG)
 @click.option("--onnx", "onnx_dir", required=True, type=click.Path(path_type=Path),
               help="Folder written by ettrack-export (manifest.json, template.onnx, search.onnx).")
 @click.option("--threads", type=click.IntRange(min=1), default=None,
               help="Inference threads (default: the backend's choice).")
-@click.option("--backend", type=click.Choice(BACKENDS), default="onnxruntime", show_default=True,
-              help="Runtime of the graphs: onnxruntime (the reference) or openvino (pip install 'ettrack[openvino]').")
-@click.option("--precision", type=click.Choice(PRECISIONS), default="fp32", show_default=True,
-              help="fp32, int8 (an export made with ettrack-export --int8) or bf16 (--backend openvino, native bf16).")
-def main(onnx_dir: Path, threads: int | None, backend: str, precision: str) -> None:
+@backend_options
+@verify_option
+def main(onnx_dir: Path, threads: int | None, backend: str, precision: str, no_verify: bool) -> None:
     """Serve E.T.Track over the TraX protocol on stdin/stdout, for the VOT toolkit (protocol = trax)."""
     trax = server = None
     try:
         trax = import_trax()
         # stdout is the TraX channel: the first-use check's messages go to stderr (the toolkit's log)
-        tracker = Tracker(backend=load_backend(onnx_dir, backend, precision, threads=threads,
-                                               notify=lambda m: click.echo(f"{PROG}: {m}", err=True)))
+        tracker = Tracker(load_backend(onnx_dir, backend, precision, threads=threads, verify=not no_verify,
+                                       notify=lambda m: click.echo(f"{PROG}: {m}", err=True)))
         if sys.stdin.isatty():
             click.echo(f"{PROG}: waiting for a TraX client on stdin/stdout; run it from the VOT toolkit "
                        "(e.g. `vot test ettrack`), Ctrl-C to stop", err=True)

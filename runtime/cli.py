@@ -27,19 +27,35 @@ import numpy as np
 from tqdm import tqdm
 
 from ettrack.common.errors import EttrackError, InputError
-from ettrack.common.params import StatusParams
 from ettrack.common.util import timing_stats
 
 from .boxes import find_ground_truth, parse_box, read_init_file, validate_box
+from .cli_options import (
+    backend_options,
+    check_output_folders,
+    mkdirs_option,
+    progress_option,
+    status_options,
+    status_params,
+    verify_option,
+    version_option,
+    weights_note_once,
+)
 from .live import LiveStream, StreamOptions, StreamStats, is_stream_url
 from .loop import track_sequence
 from .results import BoxWriter, JsonlWriter, VideoWriter, draw_boxes
-from .session import BACKENDS, PRECISIONS, load_backend
+from .session import load_backend
 from .sources import FrameSource, VideoSource, open_source
 from .tracker import MultiTracker
 
+PROG = "ettrack-track"
 EXIT_STOPPED_EARLY = 3
 EXIT_INTERRUPTED = 130
+
+
+def say(text: str) -> None:
+    """One ``ettrack-track: ...`` line on stderr (stdout holds only the closing summary line)."""
+    click.echo(f"{PROG}: {text}", err=True)
 
 
 def initial_boxes(input_spec: str, bboxes: tuple[str, ...], init_file: Path | None) -> list[tuple[float, ...]]:
@@ -115,7 +131,7 @@ def run_tracking(
     """Track through ``source``; every output line is written (and flushed) as its frame is done.
 
     ``summary`` is updated in place frame by frame, so it stays right when Ctrl-C cuts the run short.
-    A :class:`LiveStream` goes through the same loop (its :meth:`~LiveStream.frames`); its ``last``
+    Every source gives its images the same way (``images()``); a :class:`LiveStream`'s ``last``
     frame gives each record's stream index, capture time and latency.
     """
     with contextlib.ExitStack() as stack:
@@ -129,13 +145,13 @@ def run_tracking(
             tqdm(total=total, unit="frame", disable=not progress, dynamic_ncols=True, file=sys.stderr)
         )
         live = isinstance(source, LiveStream)
-        frames = source.frames() if live else (frame for _index, frame in source)
+        frames = source.images()
         for rec in track_sequence(tracker, frames, boxes, max_frames=max_frames):
             extra: dict = {"statuses": rec.statuses}
             if live:
                 lf = source.last  # the frame this record is of (the generator is not advanced yet)
                 latency = rec.done - lf.captured_mono
-                extra.update(stream_frame=lf.index, captured_at=round(lf.captured, 6),
+                extra.update(stream_frame=lf.index, captured_at=round(lf.captured_at, 6),
                              latency_ms=round(latency * 1000.0, 3))
             if rec.scores is not None:
                 summary.add(rec.seconds, rec.scores)
@@ -194,6 +210,7 @@ def _silence_opencv() -> None:
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
+@version_option(PROG)
 @click.option("--onnx", "onnx_dir", required=True, type=click.Path(path_type=Path),
               help="Folder written by ettrack-export (manifest.json, template.onnx, search.onnx).")
 @click.argument("input_spec", metavar="INPUT")
@@ -207,16 +224,13 @@ def _silence_opencv() -> None:
               help="JSON Lines, one record per frame: frame, boxes, scores, time_ms, statuses; live sources add "
                    "stream_frame, captured_at, latency_ms.")
 @click.option("--output-video", type=click.Path(path_type=Path), help="Annotated video (.mp4 or .avi).")
+@mkdirs_option
 @click.option("--threads", type=click.IntRange(min=1), default=None,
               help="Inference threads (default: the backend's choice).")
-@click.option("--backend", type=click.Choice(BACKENDS), default="onnxruntime", show_default=True,
-              help="Runtime of the graphs: onnxruntime (the reference), or openvino (pip install 'ettrack[openvino]').")
-@click.option("--precision", type=click.Choice(PRECISIONS), default="fp32", show_default=True,
-              help="fp32, int8 (needs an export made with ettrack-export --int8) or bf16 (--backend openvino, on a "
-                   "CPU with AMX-BF16 or AVX512-BF16). Checked against onnxruntime fp32 on first use, recorded in the "
-                   "manifest.")
+@backend_options
+@verify_option
 @click.option("--max-frames", type=click.IntRange(min=1), default=None, help="Stop after this many frames.")
-@click.option("--no-progress", is_flag=True, help="No progress bar.")
+@progress_option
 @click.option("--realtime/--every-frame", "realtime", default=None,
               help="Track the newest frame, dropping the others (default for cameras and stream URLs), or every "
                    "frame in order (default for files and folders; on a live stream the latency then grows).")
@@ -228,26 +242,25 @@ def _silence_opencv() -> None:
               help="Reconnect attempts when a live stream breaks; then exit 3 with the results so far.")
 @click.option("--reconnect-delay", type=click.FloatRange(min=0), default=0.5, show_default=True, metavar="SECONDS",
               help="Wait before the first reconnect attempt, doubled for each further one (at most 8 s).")
-@click.option("--lost-below", type=click.FloatRange(0, 1), default=StatusParams.lost_below, show_default=True,
-              help="Status 'lost' after --status-frames updates in a row with a score below this.")
-@click.option("--track-above", type=click.FloatRange(0, 1), default=StatusParams.track_above, show_default=True,
-              help="Status 'tracking' again only after --status-frames updates in a row at or above this.")
-@click.option("--status-frames", type=click.IntRange(min=1), default=StatusParams.frames, show_default=True,
-              help="Run length that changes the status (one bad frame never flips it).")
+@status_options
 def main(onnx_dir: Path, input_spec: str, bboxes: tuple[str, ...], init_file: Path | None,
-         output: Path | None, json_path: Path | None, output_video: Path | None,
+         output: Path | None, json_path: Path | None, output_video: Path | None, mkdirs: bool,
          realtime: bool | None, open_timeout: float, read_timeout: float, reconnects: int, reconnect_delay: float,
          lost_below: float, track_above: float, status_frames: int,
-         threads: int | None, backend: str, precision: str, max_frames: int | None, no_progress: bool) -> None:
+         threads: int | None, backend: str, precision: str, no_verify: bool, max_frames: int | None,
+         no_progress: bool) -> None:
     """Track the object(s) in INPUT: a video file, an image folder (or an OTB sequence folder), a camera index or a
-    stream URL (rtsp://, http://, https://, udp://)."""
+    stream URL (rtsp://, http://, https://, udp://).
+
+    Without --output, --json or --output-video only the closing summary line is printed (stderr says so).
+    """
     _silence_opencv()
     summary = Summary()
     source: FrameSource | LiveStream | None = None
     code = 0
     try:
         try:
-            status = StatusParams(lost_below, track_above, status_frames)
+            status = status_params(lost_below, track_above, status_frames)
         except ValueError as e:
             raise InputError(str(e)) from None
         stream = StreamOptions(open_timeout_s=open_timeout, read_timeout_s=read_timeout, reconnects=reconnects,
@@ -255,17 +268,19 @@ def main(onnx_dir: Path, input_spec: str, bboxes: tuple[str, ...], init_file: Pa
         source = open_input(input_spec, realtime, stream)  # first, so a bad INPUT is reported as such
         boxes = initial_boxes(input_spec, bboxes, init_file)
         boxes = [validate_box(b, *source.frame_size) for b in boxes]
-        graphs = load_backend(onnx_dir, backend, precision, threads=threads,
-                              notify=lambda m: click.echo(f"ettrack-track: {m}", err=True))
-        tracker = MultiTracker(backend=graphs, status=status)
-        if tracker.graphs.manifest.weights_note:
-            click.echo(f"ettrack-track: note: {tracker.graphs.manifest.weights_note}", err=True)
+        outputs = {"--output": output, "--json": json_path, "--output-video": output_video}
+        check_output_folders(outputs, mkdirs)  # before the export is loaded and anything tracked
+        graphs = load_backend(onnx_dir, backend, precision, threads=threads, verify=not no_verify, notify=say)
+        tracker = MultiTracker(graphs, status=status)
+        weights_note_once(getattr(graphs, "manifest", None), say)
+        if not any(outputs.values()):
+            say("note: no --output, --json or --output-video: the boxes are not written, only the summary line")
         run_tracking(tracker, source, boxes, output, json_path, output_video, max_frames, not no_progress, summary)
     except EttrackError as e:
-        click.echo(f"ettrack-track: error: {e}", err=True)
+        say(f"error: {e}")
         sys.exit(e.exit_code)
     except KeyboardInterrupt:
-        click.echo("ettrack-track: interrupted; the results so far are written", err=True)
+        say("interrupted; the results so far are written")
         code = EXIT_INTERRUPTED
     finally:
         if source is not None:
@@ -273,7 +288,7 @@ def main(onnx_dir: Path, input_spec: str, bboxes: tuple[str, ...], init_file: Pa
             if isinstance(source, LiveStream):
                 summary.stream = source.stats
     if source is not None and source.stopped_early:
-        click.echo(f"ettrack-track: warning: {source.stopped_early}; the results so far are written", err=True)
+        say(f"warning: {source.stopped_early}; the results so far are written")
         code = code or EXIT_STOPPED_EARLY
     written = [str(p) for p in (output, json_path, output_video) if p]
     click.echo(summary.line(summary.frames_done) + (f"; wrote {', '.join(written)}" if written else ""))

@@ -253,10 +253,55 @@ def test_video_input_with_max_frames(demo_export, clip_video, tmp_path):
     assert drop_note(result.stderr) == ""  # no warning: stopping at --max-frames is not "ended early"
 
 
-def test_summary_without_outputs(demo_export, bundled_clip):
+def test_summary_without_outputs(demo_export, bundled_clip, tmp_path):
+    """No output option: the boxes are not kept, and stderr says so (it used to be silent)."""
     result = cli("--onnx", demo_export, bundled_clip, "--max-frames", 3)
     assert_ok(result, 3)
     assert "wrote" not in result.stdout
+    assert "ettrack-track: note: no --output, --json or --output-video: the boxes are not written" in result.stderr
+    with_output = cli("--onnx", demo_export, bundled_clip, "--max-frames", 3, "--json", tmp_path / "t.jsonl")
+    assert_ok(with_output, 3)
+    assert "the boxes are not written" not in with_output.stderr
+
+
+def _restamped(src: Path, dst: Path) -> Path:
+    """A copy of the export ``src`` under a new export id (graphs stamped, manifest updated): another export."""
+    from ettrack.common.util import sha256_file
+    from ettrack.export.graphs import stamp_graph
+
+    from .conftest import export_copy
+
+    out = export_copy(src, dst)
+    raw = json.loads((out / "manifest.json").read_text())
+    raw["export_id"] = "f" * 32
+    for role in ("template", "search"):
+        stamp_graph(out / raw["graphs"][role]["file"], raw["export_id"], role)  # a rename: src's file is untouched
+        raw["graphs"][role]["sha256"] = sha256_file(out / raw["graphs"][role]["file"])
+    (out / "manifest.json").write_text(json.dumps(raw, indent=2))
+    return out
+
+
+def test_weights_note_once_per_export_and_user(demo_export, bundled_clip, tmp_path, monkeypatch):
+    """The demo weights' note: on the first run of an export for this user, then not again (the cache remembers)."""
+    from ettrack.model import DEMO_NOTE
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    first = cli("--onnx", demo_export, bundled_clip, "--max-frames", 2, "--output", tmp_path / "a.txt")
+    assert_ok(first, 2)
+    assert f"{NOTE}{DEMO_NOTE}" in first.stderr
+    again = cli("--onnx", demo_export, bundled_clip, "--max-frames", 2, "--output", tmp_path / "b.txt")
+    assert_ok(again, 2)
+    assert again.stderr == ""
+    assert DEMO_NOTE in cli("--onnx", _restamped(demo_export, tmp_path / "other"), bundled_clip, "--max-frames", 2,
+                            "--output", tmp_path / "c.txt").stderr  # another export: said again
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache2"))  # another user: said again
+    assert DEMO_NOTE in cli("--onnx", demo_export, bundled_clip, "--max-frames", 2, "--output", tmp_path / "f.txt").stderr
+    (tmp_path / "blocked").write_text("a file where the cache folder would be")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "blocked"))  # an unwritable cache: said every time
+    for name in ("d.txt", "e.txt"):
+        result = cli("--onnx", demo_export, bundled_clip, "--max-frames", 2, "--output", tmp_path / name)
+        assert_ok(result, 2)
+        assert DEMO_NOTE in result.stderr
 
 
 # -- 2a. bad ONNX folder ---------------------------------------------------------------------------
@@ -437,7 +482,8 @@ def test_output_parent_is_a_file(demo_export, bundled_clip, tmp_path):
     blocker = tmp_path / "blocker"
     blocker.write_text("a regular file")
     out = blocker / "boxes.txt"
-    assert_error(cli("--onnx", demo_export, bundled_clip, "--output", out), 2, str(out), "cannot create folder", f"{blocker} is a file, not a folder")
+    assert_error(cli("--onnx", demo_export, bundled_clip, "--output", out), 2, f"cannot write --output {out}",
+                 f"{blocker} is a file, not a folder")
 
 
 def test_bad_video_extension(demo_export, bundled_clip, tmp_path):
@@ -473,7 +519,7 @@ def test_real_process_errors(demo_export, bundled_clip, tmp_path, case):
         args, needle = ["--onnx", demo_export, "97", "--bbox", "1,1,5,5"], "cannot open camera 97"
     elif case == "output-parent-file":
         (tmp_path / "f").write_text("x")
-        args, needle = ["--onnx", demo_export, bundled_clip, "--output", tmp_path / "f" / "o.txt"], "cannot create folder"
+        args, needle = ["--onnx", demo_export, bundled_clip, "--output", tmp_path / "f" / "o.txt"], "is a file, not a folder"
     else:
         args, needle = ["--onnx", demo_export, bundled_clip, "--bbox", "0,0,0,0"], "zero or negative size"
     proc = run_process(*args)
@@ -547,38 +593,56 @@ def _ov():
         pytest.skip(f"openvino not installed ({OPENVINO_EXTRA})")
 
 
-def test_backend_openvino_tracks_as_onnxruntime_and_is_recorded(demo_export, bundled_clip, tmp_path):
-    """fp32 on OpenVINO: checked on first use (recorded in the manifest), boxes as onnxruntime's (IoU >= 0.99)."""
-    from .test_backends import link_copy, manifest_raw
+def cache_records(cache: Path) -> dict[str, dict]:
+    """The first-use check records under ``$XDG_CACHE_HOME`` = ``cache``, by file name."""
+    folder = cache / "ettrack" / "backend-checks"
+    return {p.name: json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))} if folder.is_dir() else {}
+
+
+def test_backend_openvino_tracks_as_onnxruntime_checked_once_in_the_user_cache(demo_export, bundled_clip, tmp_path,
+                                                                                monkeypatch):
+    """fp32 on OpenVINO: checked on first use, recorded in the user's cache (the export is not written), boxes as
+    onnxruntime's (IoU >= 0.99: the two fp32 backends differ by ~1e-5 in the network's units, far from a box)."""
+    from .conftest import unchanged
 
     _ov()
-    exp = link_copy(demo_export, tmp_path / "exp")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     ref, got = tmp_path / "ref.txt", tmp_path / "ov.txt"
-    assert_ok(cli("--onnx", exp, bundled_clip, "--output", ref, "--threads", 1), 60)
-    result = cli("--onnx", exp, bundled_clip, "--output", got, "--threads", 1, "--backend", "openvino")
-    assert_ok(result, 60)
-    assert "ettrack-track: checking openvino/fp32 against onnxruntime fp32" in result.stderr
-    assert manifest_raw(exp)["backends"]["openvino/fp32"]["passed"] is True
-    for i, (a, b) in enumerate(zip(read_lines(got), read_lines(ref), strict=True)):
-        assert iou(a, b) >= 0.99, (i, a, b)
-    again = cli("--onnx", exp, bundled_clip, "--max-frames", 3, "--backend", "openvino")
-    assert_ok(again, 3)
-    assert "checking" not in again.stderr  # recorded: not checked again
+    with unchanged(demo_export):
+        assert_ok(cli("--onnx", demo_export, bundled_clip, "--output", ref, "--threads", 1), 60)
+        result = cli("--onnx", demo_export, bundled_clip, "--output", got, "--threads", 1, "--backend", "openvino")
+        assert_ok(result, 60)
+        assert "ettrack-track: checking openvino/fp32 against onnxruntime fp32" in result.stderr
+        (record,) = cache_records(tmp_path / "cache").values()
+        assert record["passed"] is True
+        for i, (a, b) in enumerate(zip(read_lines(got), read_lines(ref), strict=True)):
+            assert iou(a, b) >= 0.99, (i, a, b)
+        again = cli("--onnx", demo_export, bundled_clip, "--max-frames", 3, "--backend", "openvino")
+        assert_ok(again, 3)
+        assert "checking" not in again.stderr  # recorded: not checked again
 
 
-def test_backend_openvino_bf16_tracks(demo_export, bundled_clip, tmp_path):
+def test_backend_no_verify_skips_the_first_use_check(demo_export, bundled_clip, tmp_path, monkeypatch):
+    _ov()
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    result = cli("--onnx", demo_export, bundled_clip, "--max-frames", 3, "--backend", "openvino", "--no-verify")
+    assert_ok(result, 3)
+    assert "checking" not in result.stderr and cache_records(tmp_path / "cache") == {}
+
+
+def test_backend_openvino_bf16_tracks(demo_export, bundled_clip, tmp_path, monkeypatch):
     from ettrack.common import cpu
-
-    from .test_backends import link_copy, manifest_raw
 
     _ov()
     if not cpu.has_native_bf16():
         pytest.skip(f"no native bf16 on this CPU ({cpu.features_summary()})")
-    exp = link_copy(demo_export, tmp_path / "exp")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     out = tmp_path / "bf16.txt"
-    assert_ok(cli("--onnx", exp, bundled_clip, "--output", out, "--backend", "openvino", "--precision", "bf16"), 60)
+    assert_ok(cli("--onnx", demo_export, bundled_clip, "--output", out, "--backend", "openvino", "--precision", "bf16"),
+              60)
     assert len(read_lines(out)) == 60
-    entry = manifest_raw(exp)["backends"]["openvino/bf16"]
+    (entry,) = cache_records(tmp_path / "cache").values()
+    # bf16 is reported, not held: its 8-bit mantissa puts it far above the fp32 bound (FP32_BOUND, 1e-4)
     assert entry["passed"] is None and entry["max_abs"] > 1e-4 and entry["cpu"] == cpu.cpu_model()
 
 
@@ -642,8 +706,8 @@ def test_backend_fp32_outside_the_bound_is_an_error(demo_export, bundled_clip, t
     assert "> 1e-09" in last and "--backend onnxruntime" in last
 
 
-def test_backend_first_use_from_a_read_only_folder_warns_and_tracks(demo_export, bundled_clip, tmp_path):
-    """The record cannot be written: a warning says so, the tracker runs (real process, read-only mount or mode)."""
+def test_backend_first_use_from_a_read_only_export_records_in_the_cache(demo_export, bundled_clip, tmp_path):
+    """A read-only export folder (real process, read-only mount or mode): checked, recorded in the cache, no warning."""
     from .test_backends import link_copy
 
     _ov()
@@ -657,13 +721,25 @@ def test_backend_first_use_from_a_read_only_folder_warns_and_tracks(demo_export,
     else:
         prefix = []
         exp.chmod(0o555)
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache")}
     try:
         proc = subprocess.run([*prefix, *track_script(), "--no-progress", "--onnx", str(exp), str(bundled_clip),
                                "--max-frames", "3", "--backend", "openvino"], capture_output=True, text=True,
-                              timeout=300)
+                              timeout=300, env=env)
     finally:
         exp.chmod(0o755)
     assert proc.returncode == 0, proc.stderr
-    assert "ettrack-track: warning: the openvino/fp32 figures could not be recorded" in proc.stderr, proc.stderr
+    assert "ettrack-track: checking openvino/fp32" in proc.stderr and "warning" not in proc.stderr, proc.stderr
     assert "Traceback" not in proc.stderr and proc.stdout.startswith("frames 3,")
     assert (exp / "manifest.json").read_text() == before and not list(exp.glob(".*"))
+    (record,) = cache_records(tmp_path / "cache").values()
+    assert record["passed"] is True
+
+
+def test_backend_unwritable_cache_warns_and_tracks(demo_export, bundled_clip, tmp_path, monkeypatch):
+    _ov()
+    (tmp_path / "blocked").write_text("a file where the cache folder would be")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "blocked"))
+    result = cli("--onnx", demo_export, bundled_clip, "--max-frames", 3, "--backend", "openvino")
+    assert_ok(result, 3)
+    assert "ettrack-track: warning: the openvino/fp32 figures could not be recorded" in result.stderr, result.stderr

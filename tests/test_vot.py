@@ -336,6 +336,19 @@ def test_broken_session_exits_3(demo_export):
     assert proc.stdout.startswith("@@TRAX:hello")
 
 
+def test_no_verify_skips_the_first_use_check(demo_export, tmp_path):
+    """``--no-verify`` reaches the backend: OpenVINO opens without its first-use check (none said, none recorded)."""
+    if not have_trax():
+        pytest.skip("vot-trax (module trax) is not installed")
+    pytest.importorskip("openvino")
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache")}
+    proc = _run([str(ETTRACK_VOT), "--onnx", str(demo_export), "--threads", "1", "--backend", "openvino",
+                 "--no-verify"], env=env)
+    assert proc.returncode == EXIT_PROTOCOL, proc  # stdin is empty: no client, after the backend was opened
+    assert "checking" not in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+    assert not (tmp_path / "cache" / "ettrack" / "backend-checks").exists()
+
+
 BLOCK_TRAX = r"""
 import importlib.abc, sys
 
