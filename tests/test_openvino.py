@@ -207,10 +207,20 @@ _CAPPED = textwrap.dedent("""
     except BackendUnavailableError as e:
         bf16 = str(e)
     import openvino
-    caps = openvino.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES")
+    core = openvino.Core()
+    caps = core.get_property("CPU", "OPTIMIZATION_CAPABILITIES")
+    # proof that oneDNN took the cap in this process: with native bf16 uncapped, the bf16 hint compiles; under AVX2
+    # OpenVINO cannot compile it (straight through OpenVINO, not through the runtime's refusal)
+    model = core.read_model(export + "/template.onnx")
+    model.reshape({"template": [1, 127, 127, 3]})
+    try:
+        core.compile_model(model, "CPU", {"INFERENCE_PRECISION_HINT": "bf16"})
+        bf16_compiles = True
+    except Exception:
+        bf16_compiles = False
     print(json.dumps({"real": real, "export_crops": export_crops, "iou_min": float(iou(b, a).min()), "bf16": bf16,
                       "capabilities": list(caps), "cap": verification.environment("openvino", ov)["onednn_max_cpu_isa"],
-                      "versions": ov.versions}))
+                      "bf16_compiles": bf16_compiles, "versions": ov.versions}))
 """)
 
 
@@ -235,6 +245,8 @@ def test_fp32_parity_at_the_lowest_isa(demo_export, reference, ov_fp32, real_cro
     print("capped cases:", json.dumps(capped["real"][1]["cases"]))
     print("capabilities under the cap:", capped["capabilities"], "versions:", capped["versions"])
     assert capped["cap"] == "AVX2"
+    if cpu.has_native_bf16():  # the cap was honoured: what compiles uncapped here does not under it
+        assert capped["bf16_compiles"] is False
     for figures in capped["real"] + capped["export_crops"]:
         assert figures["max_abs"] <= FP32_BOUND, figures
     assert capped["iou_min"] >= FP32_IOU, capped["iou_min"]
