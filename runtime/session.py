@@ -72,8 +72,9 @@ def _check_score_sides(sess: ort.InferenceSession, path: Path, spec: GraphSpec, 
 
     Read from the graph's own declared output shape (the exporter's symbolic
     ``(((S - 1)//16)) + 1``, evaluated for S: free); where the shape cannot be
-    read that way, one probe run at N=1 says it (~60 ms per size on a quiet
-    2-core Xeon, 1 thread).
+    read that way, one probe run at N=1 says it. Measured on the 2-core Xeon
+    (1 thread, load average ~9 from other jobs): the evaluation 31 us, a
+    probe 150-180 ms per search size.
     """
     out = sess.get_outputs()[0]
     for size in manifest.search_sizes:
