@@ -10,9 +10,12 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import cv2
@@ -27,6 +30,7 @@ from ettrack.runtime.sources import list_images
 from ettrack.runtime.status import status_sequence
 
 from .conftest import OTB_CROSSING, VOT_BAG
+from .mjpeg_server import MjpegServer, SilentServer
 
 REPO = Path(__file__).resolve().parents[1]
 BUILD = REPO / "build" / "cpp"
@@ -268,6 +272,7 @@ def test_bad_input_is_one_line_and_exit_2(cpp_tool, demo_export, export_copy, or
         "unknown precision": [folder, *good, "--precision", "fp16"],
         "unknown option": [folder, *good, "--fast"],
         "bad thread count": [folder, *good, "--threads", "0"],
+        "no such camera": ["7", *good],
     }
     for what, args in cases.items():
         _assert_refused(_run([cpp_tool, "--onnx", demo_export, *args]), what, out)
@@ -276,6 +281,63 @@ def test_bad_input_is_one_line_and_exit_2(cpp_tool, demo_export, export_copy, or
     r = _run([cpp_tool, "--onnx", demo_export, folder, *good, "--precision", "bf16"], env=env)
     _assert_refused(r, "bf16 without native bf16", out)
     assert "bf16" in r.stderr
+
+
+STREAM_LINE = re.compile(r"stream frames read (\d+), tracked (\d+), dropped (\d+) \((\d+)%\)(?:, not reached (\d+))?, "
+                         r"latency median (\d+) ms, p90 (\d+) ms")
+STREAM_BOX = "200,140,60,60"  # tests/test_cli_live.py's: away from the index blocks of the server's frames
+
+
+def test_stream_url_tracks_the_newest_frame(cpp_tool, demo_export, tmp_path):
+    """A 60 FPS MJPEG stream (tests/mjpeg_server.py, read by OpenCV's FFmpeg) and a slower tracker: frames are
+    dropped and counted, the stream index only grows, and read = tracked + dropped + not reached."""
+    js = tmp_path / "live.jsonl"
+    with MjpegServer(60.0, size=(320, 240)) as srv:
+        r = _run([cpp_tool, "--onnx", demo_export, srv.url, "--bbox", STREAM_BOX, "--json", js, "--threads", "1",
+                  "--max-frames", "20"], timeout=120)
+    assert r.returncode == 0, r.stderr
+    recs = [json.loads(line) for line in js.read_text().splitlines()]
+    frames = [rec["stream_frame"] for rec in recs]
+    assert len(recs) == 20 and frames[0] == 0
+    assert all(b > a for a, b in zip(frames, frames[1:], strict=False)), frames
+    m = STREAM_LINE.search(r.stdout)
+    assert m, r.stdout
+    read, tracked, dropped, _share, unreached = (int(g or 0) for g in m.groups()[:5])
+    assert tracked == 20 and dropped > 0 and read == tracked + dropped + unreached, r.stdout
+    assert all(rec["latency_ms"] > 0 and rec["statuses"][0] in ("tracking", "uncertain", "lost") for rec in recs)
+
+
+def test_silent_stream_exits_2_within_the_open_timeout(cpp_tool, demo_export):
+    with SilentServer() as srv:
+        t0 = time.monotonic()
+        r = _run([cpp_tool, "--onnx", demo_export, srv.url, "--bbox", STREAM_BOX, "--open-timeout", "1",
+                  "--read-timeout", "1"], timeout=60)
+        elapsed = time.monotonic() - t0
+    _assert_refused(r, "silent stream", Path("/nonexistent/none"))
+    assert elapsed < 1 + 1 + 10, f"took {elapsed:.1f} s"
+
+
+def test_ctrl_c_keeps_the_results(cpp_tool, demo_export, tmp_path):
+    js = tmp_path / "c.jsonl"
+    with MjpegServer(30.0, size=(320, 240)) as srv:
+        proc = subprocess.Popen([str(cpp_tool), "--onnx", str(demo_export), srv.url, "--bbox", STREAM_BOX, "--json",
+                                 str(js)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            deadline = time.monotonic() + 90
+            while time.monotonic() < deadline and proc.poll() is None:
+                if js.is_file() and len(js.read_text().splitlines()) >= 3:
+                    break
+                time.sleep(0.1)
+            proc.send_signal(signal.SIGINT)
+            out, err = proc.communicate(timeout=60)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+    assert proc.returncode == 130, err
+    assert "interrupted; the results so far are written" in err
+    lines = js.read_text().splitlines()
+    assert len(lines) >= 3 and all(json.loads(line)["frame"] == i for i, line in enumerate(lines))
+    assert out.startswith(f"frames {len(lines)}, mean FPS "), out
 
 
 def test_consumer_project_builds_against_the_installed_package(cpp_tool, demo_export, orbit_png, tmp_path):

@@ -219,6 +219,8 @@ double percentile(std::vector<double> v, double q) {
 int main(int argc, char** argv) {
     cv::utils::logging::setLogLevel(cv::utils::logging::LOG_LEVEL_SILENT);
     setenv("OPENCV_FFMPEG_LOGLEVEL", "-8", 0);
+    // Debian's OpenCV also has GStreamer, which prints its own errors on a bad file: cameras go to V4L2 instead
+    setenv("OPENCV_VIDEOIO_PRIORITY_GSTREAMER", "0", 0);
     setenv("OPENVINO_TELEMETRY_OPTOUT", "1", 1);
     std::signal(SIGINT, [](int) { g_interrupted = true; });
 

@@ -188,7 +188,7 @@ class Video : public FirstFrameSource {
 public:
     explicit Video(const fs::path& path) : path_(path) {
         name_ = path.stem().string();
-        cap_.open(path.string());
+        cap_.open(path.string(), cv::CAP_FFMPEG);  // as the Python wheel reads files (no GStreamer)
         if (!cap_.isOpened())
             throw Error(ErrorKind::Input, "empty or unreadable video: " + path.string() + " (OpenCV could not open it)");
         const double count = cap_.get(cv::CAP_PROP_FRAME_COUNT);
@@ -231,7 +231,7 @@ public:
         try {
             if (camera) opened = cap_.open(std::stoi(spec));
             else
-                opened = cap_.open(spec, cv::CAP_ANY,
+                opened = cap_.open(spec, cv::CAP_FFMPEG,
                                    {cv::CAP_PROP_OPEN_TIMEOUT_MSEC, open_ms, cv::CAP_PROP_READ_TIMEOUT_MSEC, read_ms});
         } catch (const cv::Exception&) {
             opened = false;
@@ -246,7 +246,10 @@ public:
             throw Error(ErrorKind::Input, (camera ? "camera " : "stream ") + spec + " opened but delivered no frame");
         }
         width_ = first.cols, height_ = first.rows;
-        push(to_bgr(first));
+        first_.index = stats_.read++;  // frame 0, which the box refers to, is tracked first, never dropped
+        first_.image = to_bgr(first);
+        first_.captured = now_epoch();
+        first_.captured_mono = now_mono();
         reader_ = std::thread([this] { run(); });
     }
     ~LiveStream() override { close(); }
@@ -258,6 +261,11 @@ public:
     }
 
     bool next(Frame& frame) override {
+        if (!first_.image.empty()) {
+            frame = first_;
+            first_ = Frame();
+            return true;
+        }
         std::unique_lock<std::mutex> lock(mu_);
         const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(read_timeout_s_);
         while (queue_.empty() && !ended_) {
@@ -321,6 +329,7 @@ private:
     mutable std::mutex mu_;
     std::condition_variable cv_;
     std::vector<Frame> queue_;
+    Frame first_;
     StreamStats stats_;
     std::atomic<bool> stop_{false};
     bool ended_ = false;
