@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import shutil
 
 import numpy as np
 import pytest
@@ -27,6 +26,7 @@ from ettrack.model.preprocess import normalise  # noqa: E402
 
 from .bounds import FP32_BOUND, TORCH_REL_BOUND, UNREACHABLE_BOUND, rel_max_abs  # noqa: E402
 from .conftest import REPO  # noqa: E402
+from .conftest import reuse_graphs as conftest_reuse_graphs  # noqa: E402
 
 STRIDE = 16  # the network's stride: reg (search px) / 16 is the box head's own output
 
@@ -114,23 +114,29 @@ def sessions(ref_export):
     )
 
 
-@pytest.mark.parametrize("n", [1, 2, 3, 5])
 @pytest.mark.parametrize("size", [256, 288])
-def test_onnx_matches_pytorch(model, sessions, n, size):
-    rng = np.random.default_rng(n * 1000 + size)
-    z = rng.integers(0, 256, (n, 127, 127, 3), dtype=np.uint8)
-    x = rng.integers(0, 256, (n, size, size, 3), dtype=np.uint8)
+def test_onnx_matches_pytorch(model, sessions, size):
+    """onnxruntime at batches N = 1, 2, 3, 5 (the symbolic batch) against PyTorch, within FP32_BOUND.
+
+    PyTorch runs once, on the batch of 5; the reference of each N is its first N items (the model treats the
+    items of a batch independently to TORCH_REL_BOUND, tests/test_model.py, far below FP32_BOUND).
+    """
+    rng = np.random.default_rng(1000 + size)
+    z = rng.integers(0, 256, (5, 127, 127, 3), dtype=np.uint8)
+    x = rng.integers(0, 256, (5, size, size, 3), dtype=np.uint8)
     with torch.no_grad():
         ref_feats = model.template(normalise(z, "bgr"))
         ref_cls, ref_reg = model.track(ref_feats, normalise(x, "bgr"))
     t_sess, s_sess = sessions
-    (feats,) = t_sess.run(None, {"template": z})
-    cls, reg = s_sess.run(None, {"template_features": feats, "search": x})
     score = size // 16
-    assert cls.shape == (n, 1, score, score) and reg.shape == (n, 4, score, score)
-    figures = case_figures({"template_features": ref_feats.numpy(), "cls": ref_cls.numpy(), "reg": ref_reg.numpy()},
-                           {"template_features": feats, "cls": cls, "reg": reg})
-    assert worst([figures], STRIDE) <= FP32_BOUND, figures
+    for n in (1, 2, 3, 5):
+        (feats,) = t_sess.run(None, {"template": z[:n]})
+        cls, reg = s_sess.run(None, {"template_features": feats, "search": x[:n]})
+        assert cls.shape == (n, 1, score, score) and reg.shape == (n, 4, score, score)
+        figures = case_figures(
+            {"template_features": ref_feats[:n].numpy(), "cls": ref_cls[:n].numpy(), "reg": ref_reg[:n].numpy()},
+            {"template_features": feats, "cls": cls, "reg": reg}, batch=n)
+        assert worst([figures], STRIDE) <= FP32_BOUND, figures
 
 
 def test_manifest_describes_the_export(ref_export, ref_ckpt):
@@ -183,23 +189,18 @@ def test_third_party_can_run_from_manifest_alone(ref_export):
 
 @pytest.fixture
 def reuse_graphs(ref_export, monkeypatch):
-    """Make run_export copy the session's already-exported graphs instead of exporting again (45 s each).
-
-    Everything after the torch.onnx.export calls (stamping, checker, verification,
-    manifest) still runs for real on real graphs.
-    """
-    import ettrack.export.exporter as exporter
-
-    monkeypatch.setattr(exporter, "export_template", lambda m, path, c: shutil.copy(ref_export / "template.onnx", path))
-    monkeypatch.setattr(exporter, "export_search", lambda m, path, c: shutil.copy(ref_export / "search.onnx", path))
+    """run_export takes the session's ref_export graphs instead of tracing them again (conftest.reuse_graphs)."""
+    conftest_reuse_graphs(monkeypatch, ref_export)
 
 
 def test_failed_parity_fails_export_with_figures(ref_ckpt, tmp_path, reuse_graphs):
     """A parity figure over the tolerance fails the export, names the figures, and leaves no graphs behind."""
     message = (rf"onnxruntime disagrees with PyTorch by .* > {UNREACHABLE_BOUND:g} "
                r"\(template features, cls logits, reg / 16 .*; N=1 S=256: feat")
+    # N=1 only (both search sizes): every case fails a bound no kernel pair meets, and the batch of 3 would add ~2x
+    config = ExportConfig(ref_ckpt, tmp_path / "out", tolerance=UNREACHABLE_BOUND, verify_batches=(1,))
     with pytest.raises(ExportError, match=message):
-        run_export(ExportConfig(ref_ckpt, tmp_path / "out", tolerance=UNREACHABLE_BOUND), progress=lambda _m: None)
+        run_export(config, progress=lambda _m: None)
     assert not list((tmp_path / "out").glob("*.onnx")) and not (tmp_path / "out" / "manifest.json").exists()
 
 
