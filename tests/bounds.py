@@ -101,8 +101,9 @@ FPS_REL = 1e-6
 
 
 #: IoU floors of the shipped demo weights tracking the bundled clip (60 frames) against its ground truth: mean,
-#: least and last frame. Measured 0.79 / 0.61 / 0.94 on a 2-vCPU AMD EPYC (AVX2, onnxruntime 1.32) and on the Intel
-#: Xeon (AVX-512/AMX, uncapped and capped to AVX2: docs/testing.md). The floors sit 0.09-0.14 below: fp32 kernels on
+#: least and last frame. Measured 0.79 / 0.61 / 0.94 on a 2-vCPU AMD EPYC (AVX2, onnxruntime 1.32) and 0.791 / 0.612 /
+#: 0.935 on the Intel Xeon (AVX-512/AMX; the same with numpy capped to AVX2: onnxruntime cannot be capped,
+#: docs/testing.md). The floors sit 0.09-0.14 below: fp32 kernels on
 #: any CPU move a box by ~FP32_BOUND * stride = 1.6e-3 px per frame, which changes the IoU by ~1e-4 on a 40-px target
 #: and cannot add up to 0.1 over 60 frames unless the tracker loses the target, which is what the floors catch (a
 #: tracker that drifts off scores < 0.3 on the last frames).
