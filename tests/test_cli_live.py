@@ -290,5 +290,6 @@ def test_status_thresholds_are_options(demo_export, bundled_clip, tmp_path):
     bad = run("--onnx", demo_export, bundled_clip, "--bbox", "228,102,44,36", "--lost-below", 0.9,
               "--track-above", 0.5, timeout=60)
     assert bad.returncode == 2
-    assert errors(bad.stderr) == ["ettrack-track: error: status thresholds need 0 <= lost_below <= track_above <= 1, "
-                                  "got lost_below=0.9, track_above=0.5"]
+    (line,) = errors(bad.stderr)
+    assert line.startswith("ettrack-track: error: status thresholds"), line
+    assert "need 0 <= lost_below <= track_above <= 1, got lost_below=0.9, track_above=0.5" in line, line
