@@ -9,7 +9,7 @@ copy a reference tracker's state into this one) and the records it yields
 Several trackers compared on one clip (the bench's rows, int8 against
 fp32, the int8 study) step through it together with :func:`track_lockstep`,
 the one place teacher forcing is written.
-Live streams come through here too: ``LiveStream.frames()`` is just another
+Live streams come through here too: ``LiveStream.images()`` is just another
 iterable of frames, and the stream's ``last`` frame says which stream frame
 each record is of and when it was captured.
 """
@@ -22,12 +22,12 @@ from collections.abc import Callable, Collection, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from ettrack.common.errors import InputError
 from ettrack.common.geometry import Box
 
+from .sources import read_image
 from .status import TRACKING
 
 __all__ = ["FrameRecord", "TrackedClip", "gather", "lockstep", "read_image_files", "track_clip", "track_lockstep",
@@ -44,7 +44,7 @@ class FrameRecord:
     target's lost-target status (``"tracking"`` on the init frame, and for
     trackers without one, e.g. OpenCV's). ``done`` is ``perf_counter()``
     right after the call, what a live source's capture-to-result latency is
-    measured to (``LiveFrame.captured_mono``).
+    measured to (``Frame.captured_mono``).
     """
 
     index: int
@@ -64,7 +64,7 @@ def _is_multi(tracker: object) -> bool:
 def read_image_files(paths: Iterable[str | Path]) -> Iterator[np.ndarray]:
     """Decode image files in order (BGR); an unreadable one raises :class:`InputError` naming it."""
     for path in paths:
-        frame = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        frame = read_image(path)
         if frame is None:
             raise InputError(f"cannot read image {path}")
         yield frame

@@ -35,7 +35,7 @@ def run(tracker: MultiTracker, realtime: bool, seconds: float, fps: float) -> di
         stream = LiveStream(srv.url, StreamOptions(realtime=realtime, buffer_frames=100_000))
         lat, at, t0 = [], [], 0.0
         try:
-            for rec in track_sequence(tracker, stream.frames(), [(280, 200, 80, 80)]):
+            for rec in track_sequence(tracker, stream.images(), [(280, 200, 80, 80)]):
                 now = time.perf_counter()
                 if rec.index == 0:
                     t0 = now
@@ -71,7 +71,7 @@ def main() -> None:
     print("| threads | mode | tracked FPS | dropped | backlog at the end | latency median | p90 | latency over time |")
     print("|---|---|---|---|---|---|---|---|")
     for threads in (1, 2):
-        tracker = MultiTracker(args.onnx, threads=threads)
+        tracker = MultiTracker.from_export(args.onnx, threads=threads)
         for realtime in (True, False):
             r = run(tracker, realtime, args.seconds, args.fps)
             mode = "real time" if realtime else "every frame"

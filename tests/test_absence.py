@@ -123,7 +123,7 @@ def test_lost_appears_after_the_target_leaves_and_clears_after_it_returns(demo_e
     clip_dir = tmp_path / "leave"
     gt, absent = write_absence_clip(clip_dir, LEAVE_SEED, "leave")
     frames = sorted((clip_dir / "img").glob("*.jpg"))
-    clip = track_clip(Tracker(demo_export, threads=1), read_image_files(frames), [gt[0]])
+    clip = track_clip(Tracker.from_export(demo_export, threads=1), read_image_files(frames), [gt[0]])
     statuses = np.array(status_sequence(clip.scores[:, 0], StatusParams()))
     assert [s[0] for s in clip.statuses] == statuses.tolist(), "the tracker's own statuses are the rule's"
     gone = np.flatnonzero(absent)

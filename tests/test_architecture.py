@@ -172,7 +172,7 @@ from ettrack.runtime.loop import read_image_files, track_clip
 
 onnx_dir, n = sys.argv[1], int(sys.argv[2])
 images = sorted((BUNDLED_CLIP / "img").glob("*.jpg"))[:n]
-clip = track_clip(Tracker(onnx_dir), read_image_files(images), [read_init_file(BUNDLED_CLIP / "groundtruth_rect.txt")])
+clip = track_clip(Tracker.from_export(onnx_dir), read_image_files(images), [read_init_file(BUNDLED_CLIP / "groundtruth_rect.txt")])
 leaked = sorted(m for m in sys.modules if m.split(".")[0] in ROOTS or m.startswith(("ettrack.model", "ettrack.export")))
 print(json.dumps({{"boxes": clip.first_target.tolist(), "blocked": blocked, "leaked": leaked}}))
 """

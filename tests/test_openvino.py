@@ -97,7 +97,7 @@ def ov_fp32(demo_export):
 def fp32_track(demo_export, bundled_clip, clip):
     """The onnxruntime fp32 tracker on the bundled clip: the reference every OpenVINO tracker is held to."""
     frames, gt = clip
-    return track_clip(Tracker(demo_export, threads=1), frames, [gt[0]]).first_target
+    return track_clip(Tracker.from_export(demo_export, threads=1), frames, [gt[0]]).first_target
 
 
 def _parity(reference, candidate, real_crops, n):
