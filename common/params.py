@@ -44,7 +44,7 @@ IMAGENET_STD_RGB: tuple[float, float, float] = (0.229, 0.224, 0.225)
 #: largest value, margin and PSR of the map the tracker picks from (after the cosine window and size penalty).
 STATUS_QUANTITIES: tuple[str, ...] = ("score", "logit", "max_logit", "margin", "psr", "p_max", "p_margin", "p_psr")
 #: Quantities bounded to [0, 1], whose thresholds must lie there too.
-BOUNDED_QUANTITIES: tuple[str, ...] = ("score", "p_max")
+BOUNDED_QUANTITIES: tuple[str, ...] = ("score", "p_max", "p_margin")
 
 
 @dataclass(frozen=True)
@@ -61,11 +61,14 @@ class StatusParams:
     with every box (0.2's rule, thresholds 0.85 / 0.95).
 
     The defaults are the demo weights' (an export's manifest may record its
-    own, ``"status"``): the quantity that separated absent from present frames
-    best, with levels read off the same measurement (docs/redetect.md,
-    "Which number knows the target is gone": scripts/measure_absence_score.py,
-    absence clips seeds 5000-5009 of both kinds). Other weights give absent
-    targets other values: measure again for them.
+    own, ``"status"``, which then replace them). Measured on them
+    (docs/redetect.md, "Which number knows the target is gone":
+    scripts/measure_absence_score.py, absence clips seeds 5000-5009 of both
+    kinds, on the crops the tracker takes), no quantity tells an absent
+    target from a present one usefully (AUROC 0.50 to 0.59); the best,
+    ``p_margin`` (0.59), is not surely better than the score (0.55; per-clip
+    bootstrap interval of the difference -0.01 to 0.07), so the default stays
+    the score with 0.2's levels. Weights that separate better record theirs.
     """
 
     lost_below: float = 0.85

@@ -8,8 +8,9 @@ so beside it:
   frame the target is fully back (its box clear of the frame's border) to
   the first frame with IoU above ``iou_ok``; ``inf`` when never;
 * **false re-acquisitions**: re-acquisitions (``TrackResult.reacquired``)
-  whose box is not on the target (IoU <= ``iou_ok``, or the target absent):
-  a distractor accepted;
+  whose box centre is not inside the target's box (or the target is absent):
+  a distractor accepted (the centre, not the IoU: the tracker jumps with the
+  size it had, which the next updates correct);
 * **losses**: onsets of ``lost`` (a run of lost frames counts once);
 * **lost on absent frames**: the share of absent frames reported ``lost``.
 """
@@ -72,13 +73,16 @@ def frames_to_reacquire(ious: np.ndarray, gt: np.ndarray, absent: np.ndarray, fr
     return out
 
 
-def false_reacquisitions(reacquired: np.ndarray, ious: np.ndarray, absent: np.ndarray,
-                         iou_ok: float = IOU_OK) -> int:
-    """Re-acquisitions not on the target: the frame's IoU <= ``iou_ok`` or the target absent there."""
+def false_reacquisitions(reacquired: np.ndarray, boxes: np.ndarray, gt: np.ndarray, absent: np.ndarray) -> int:
+    """Re-acquisitions not on the target: the box centre (x, y, w, h boxes) outside the ground-truth box, or
+    the target absent there."""
     r = np.asarray(reacquired, dtype=bool).ravel()
-    v = np.nan_to_num(np.asarray(ious, dtype=np.float64).ravel(), nan=0.0)
+    b = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    g = np.asarray(gt, dtype=np.float64).reshape(-1, 4)
     a = np.asarray(absent, dtype=bool).ravel()
-    return int(np.sum(r & ((v <= iou_ok) | a)))
+    cx, cy = b[:, 0] + b[:, 2] / 2, b[:, 1] + b[:, 3] / 2
+    inside = (cx >= g[:, 0]) & (cx <= g[:, 0] + g[:, 2]) & (cy >= g[:, 1]) & (cy <= g[:, 1] + g[:, 3])
+    return int(np.sum(r & (~inside | a)))
 
 
 def loss_onsets(statuses: Sequence[str]) -> int:
@@ -125,11 +129,11 @@ class ReacquireCounts:
         return self.false_reacquisitions / self.losses if self.losses else math.nan
 
 
-def reacquire_counts(ious: np.ndarray, gt: np.ndarray, absent: np.ndarray, statuses: Sequence[str],
-                     reacquired: np.ndarray | None, frame_wh: tuple[int, int], iou_ok: float = IOU_OK,
-                     skip_first: bool = True) -> ReacquireCounts:
-    """All of one clip's figures; ``reacquired`` None: a tracker without re-detection (none). Frame 0 is skipped
-    for the status counts (its status is given, not measured)."""
+def reacquire_counts(boxes: np.ndarray, ious: np.ndarray, gt: np.ndarray, absent: np.ndarray,
+                     statuses: Sequence[str], reacquired: np.ndarray | None, frame_wh: tuple[int, int],
+                     iou_ok: float = IOU_OK, skip_first: bool = True) -> ReacquireCounts:
+    """All of one clip's figures (``boxes`` the tracker's, ``ious`` theirs against ``gt``); ``reacquired`` None:
+    a tracker without re-detection (none). Frame 0 is skipped for the status counts (given, not measured)."""
     a = np.asarray(absent, dtype=bool).ravel()
     st = list(statuses)
     if len(st) != len(a):
@@ -138,5 +142,5 @@ def reacquire_counts(ious: np.ndarray, gt: np.ndarray, absent: np.ndarray, statu
     lo = 1 if skip_first else 0
     lost = np.asarray([s == "lost" for s in st], dtype=bool)
     return ReacquireCounts(frames_to_reacquire(ious, gt, a, frame_wh, iou_ok), int(r.sum()),
-                           false_reacquisitions(r, ious, a, iou_ok), loss_onsets(st[lo:]),
+                           false_reacquisitions(r, boxes, gt, a), loss_onsets(st[lo:]),
                            int(a[lo:].sum()), int((lost & a)[lo:].sum()))

@@ -10,7 +10,11 @@ of a :class:`MultiTracker` share one batched template call at init and one
 batched search call per frame and per search size (targets smaller than
 0.4% of the frame use the 288 crop). The steps follow docs/spec.md, "Init"
 and "Track step". Every result also carries the lost-target status
-(:mod:`.status`, thresholds ``status=``).
+(:mod:`.status`, thresholds ``status=``, else the export's recorded ones,
+else the defaults) and the number it was read from (``confidence``).
+``redetect=`` (opt-in) searches the whole frame for a lost target
+(:mod:`.redetect`, docs/redetect.md); until it re-acquires one, the boxes
+are those of the tracker without it, bit for bit.
 """
 
 from __future__ import annotations
@@ -309,6 +313,7 @@ class MultiTracker(_FromExport):
         self._center, self._size, self._frame_wh = center, size, (w, h)
         self._status.reset(len(checked))
         self._lost_search = {}
+        self.last_results = []
 
     def _values(self, cls_: np.ndarray, reg: np.ndarray, size: np.ndarray, scale: np.ndarray, window: np.ndarray,
                 grid: tuple[np.ndarray, np.ndarray], peak_rc: np.ndarray | None, score: np.ndarray) -> np.ndarray:
@@ -525,3 +530,8 @@ class Tracker(_FromExport):
     @property
     def last_timing(self) -> StepTiming | None:
         return self._multi.last_timing
+
+    @property
+    def last_result(self) -> TrackResult | None:
+        """The last ``update``'s result (None before the first), for callers that get only the boxes."""
+        return self._multi.last_results[0] if self._multi.last_results else None

@@ -13,6 +13,7 @@ figures.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import time
@@ -22,6 +23,7 @@ import numpy as np
 
 from ettrack.common.geometry import iou
 from ettrack.common.params import RedetectParams, StatusParams
+from ettrack.common.util import write_atomic
 from ettrack.eval import reacquire as rq
 from ettrack.eval.datasets import load_dataset
 from ettrack.eval.metrics import evaluate_sequence
@@ -49,13 +51,45 @@ def run(tracker: Tracker, seq) -> dict:
     ious = np.nan_to_num(iou(np.asarray(boxes), gt))
     absent = ~seq.visible
     return {"auc": evaluate_sequence(np.asarray(boxes), gt, "pysot", visible=seq.visible).auc,
-            "counts": rq.reacquire_counts(ious, gt, absent, statuses, np.asarray(reacq), (w, h)),
+            "counts": rq.reacquire_counts(np.asarray(boxes), ious, gt, absent, statuses, np.asarray(reacq), (w, h)),
+            "record": {"boxes": boxes, "statuses": statuses, "reacquired": reacq},
             "secs": np.asarray(secs), "searching": np.asarray(searching)}
+
+
+def fps_check(onnx: Path, threads: int, budget: int, rounds: int = 3) -> None:
+    """Update FPS on the bundled clip: without redetect, with it while tracking, with it while lost (thresholds
+    no update reaches, so every update after the first three searches), frame by frame in turn so that the
+    machine's load falls on all three alike; medians of the update times."""
+    from ettrack.runtime.data import BUNDLED_CLIP
+
+    frames = list(read_image_files(sorted((BUNDLED_CLIP / "img").glob("*.jpg"))))
+    box = [float(v) for v in (BUNDLED_CLIP / "groundtruth_rect.txt").read_text().splitlines()[0].split(",")]
+    never = StatusParams(1.0, 1.0, 3, "score")  # a sigmoid below 1 is always "low": lost from update 3 on
+    trackers = {"plain": Tracker.from_export(onnx, threads=threads),
+                "redetect, tracking": Tracker.from_export(onnx, threads=threads, redetect=RedetectParams(budget)),
+                f"redetect budget {budget}, lost": Tracker.from_export(onnx, threads=threads, status=never,
+                                                                      redetect=RedetectParams(budget))}
+    secs: dict[str, list[float]] = {k: [] for k in trackers}
+    for _ in range(rounds):
+        for t in trackers.values():
+            t.init(frames[0], box)
+        for i, f in enumerate(frames[1:]):
+            for k, t in trackers.items():
+                t0 = time.perf_counter()
+                r = t.update(f)
+                if i >= 3:
+                    secs[k].append(time.perf_counter() - t0)
+                    assert bool(r.searched) == k.endswith("lost"), (k, i)
+    print(f"\nbundled clip, {rounds} x {len(frames) - 4} timed updates each, {threads} thread(s), "
+          f"load {os.getloadavg()[0]:.1f}:")
+    for k, v in secs.items():
+        print(f"  {k}: {1 / np.median(v):.1f} FPS (median update {1000 * np.median(v):.1f} ms)")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--onnx", type=Path, required=True)
+    ap.add_argument("--fps", action="store_true", help="only the FPS check on the bundled clip")
     ap.add_argument("--out", type=Path, default=Path("reentry_clips"))
     ap.add_argument("--count", type=int, default=10)
     ap.add_argument("--first-seed", type=int, default=6000)
@@ -65,9 +99,12 @@ def main() -> None:
     ap.add_argument("--status", action="append", default=[], metavar="QUANTITY,LOST_BELOW,TRACK_ABOVE,FRAMES",
                     help="status thresholds to compare (repeatable; default: the export's own)")
     args = ap.parse_args()
+    if args.fps:
+        fps_check(args.onnx, args.threads, args.budget)
+        return
     write_reentry_clips(args.out, args.count, args.first_seed, frames=args.frames)
     seqs = list(load_dataset(args.out, "lasot"))
-    rows = {}
+    rows, records = {}, {}
     statuses = [None] + [StatusParams(float(lo), float(hi), int(k), q)
                          for q, lo, hi, k in (t.split(",") for t in args.status)]
     configs = [(f"{'plain' if red is None else f'redetect budget {args.budget}'}, status "
@@ -82,6 +119,8 @@ def main() -> None:
         fps = (1 / np.median(secs[~search]) if (~search).any() else np.nan,
                1 / np.median(secs[search]) if search.any() else np.nan)
         rows[name] = (float(np.mean([r["auc"] for r in res])), total, fps)
+        records[name] = {s.name: r["record"] for s, r in zip(seqs, res, strict=True)}
+        write_atomic(args.out / "runs.json", json.dumps(records))  # what was tracked, kept as it comes
         print(row(name, *rows[name]), flush=True)  # each row as soon as it is measured
     load = os.getloadavg()[0]
     print(f"\n{len(seqs)} clips (seeds {args.first_seed}-{args.first_seed + args.count - 1}, {args.frames} frames); "
