@@ -13,7 +13,10 @@ from types import ModuleType
 
 import numpy as np
 
-from .errors import MissingExtraError
+from .errors import InputError, MissingExtraError
+
+#: The extras that bring torch (its default Linux wheel is the CUDA build).
+TORCH_EXTRAS = ("export", "train")
 
 __all__ = ["atomic_path", "ettrack_version", "optional_import", "sha256_file", "timing_stats", "write_atomic"]
 
@@ -72,20 +75,24 @@ def write_atomic(path: str | Path, data: str | bytes, mode: int | None = None) -
         tmp.write_bytes(data.encode("utf-8") if isinstance(data, str) else data)
 
 
-def optional_import(module: str, extra: str, feature: str) -> ModuleType:
-    """``import module``, or a :class:`MissingExtraError` naming the extra that installs it (exit 2 in the CLIs).
+def optional_import(module: str, extra: str, feature: str, *, name: str | None = None,
+                    error: type[InputError] = MissingExtraError) -> ModuleType:
+    """``import module``, or an ``error`` (:class:`MissingExtraError`) naming the extra that installs it (exit 2).
 
-    ``feature`` is what needs it, for the message: ``"ettrack-export"``,
-    ``"--backend openvino"``. Only a missing module is turned into the error;
-    any other failure of the import propagates.
+    ``feature`` is what needs it, for the message (``"ettrack-export"``,
+    ``"--ray"``), ``name`` what to call the package there (default: the
+    module's top-level name). Only a missing module becomes the error; any
+    other failure of the import propagates. The torch extras point at the
+    README's install section: a plain ``pip install`` of torch on Linux takes
+    its CUDA build.
     """
     try:
         return importlib.import_module(module)
     except ImportError as e:
-        raise MissingExtraError(
-            f"{feature} needs {module.split('.')[0]}, which is not installed here ({e}): "
-            f"pip install 'ettrack[{extra}]'"
-        ) from None
+        hint = f"pip install 'ettrack[{extra}]'"
+        if extra in TORCH_EXTRAS:
+            hint += " (with -c constraints.txt for torch's CPU build: README, Install)"
+        raise error(f"{feature} needs {name or module.split('.')[0]}, which is not installed here ({e}): {hint}") from None
 
 
 def ettrack_version() -> str:

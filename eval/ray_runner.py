@@ -45,7 +45,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from ettrack.common.errors import EttrackError, InputError, ModelFileError
-from ettrack.common.util import ettrack_version, sha256_file, write_atomic
+from ettrack.common.util import ettrack_version, optional_import, sha256_file, write_atomic
 
 from .evaluate import EttrackFactory, PeerFactory, ResultLayout, SequenceRun, split_done, track_one
 from .peers import NANOTRACK_FILES, VITTRACK_FILE, PeerSpec, peer_model_files
@@ -149,12 +149,8 @@ def import_ray(local: bool = False):
     run) Ray is told it is a one-machine Ray on 127.0.0.1 before it is imported (see above)."""
     os.environ.setdefault(USAGE_STATS_ENV, "0")
     values = {_LOOPBACK_RAY_ENV: os.environ.get(_LOOPBACK_RAY_ENV, "0")} if local else {}
-    try:
-        with _environment(values):
-            import ray
-    except ImportError as e:
-        raise RayMissingError(f"--ray needs Ray, which is not installed here ({e}); install it with: {RAY_EXTRA}") from None
-    return ray
+    with _environment(values):
+        return optional_import("ray", "ray", "--ray", name="Ray", error=RayMissingError)
 
 
 # -- the model, shipped through the object store ------------------------------------------------------------

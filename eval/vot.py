@@ -31,6 +31,7 @@ import numpy as np
 
 from ettrack.common.errors import EttrackError, InputError
 from ettrack.common.geometry import Box, polygon_to_box
+from ettrack.common.util import optional_import
 from ettrack.runtime.cli_options import backend_options, verify_option, version_option
 from ettrack.runtime.session import load_backend
 from ettrack.runtime.tracker import Tracker
@@ -59,9 +60,7 @@ class ProtocolError(EttrackError):
 def import_trax() -> Any:
     """The ``trax`` module of ``vot-trax``, or an :class:`InputError` saying how to install it."""
     try:
-        import trax
-    except ImportError as exc:
-        raise InputError(f"the TraX bindings are not installed ({exc}); {INSTALL_HINT}") from None
+        trax = optional_import("trax", "vot", "the TraX protocol", name="the TraX bindings (vot-trax)", error=InputError)
     except OSError as exc:  # libtrax.so present but not loadable
         raise InputError(f"the TraX library could not be loaded: {exc}; {INSTALL_HINT}") from None
     if not hasattr(trax, "Server"):

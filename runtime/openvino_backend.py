@@ -58,6 +58,7 @@ from ettrack.common.cpu import cpu_model, features_summary, has_native_bf16
 from ettrack.common.errors import InputError, ModelFileError
 from ettrack.common.params import TrackerParams
 from ettrack.common.parity import case_figures, summarise
+from ettrack.common.util import optional_import
 
 from .manifest import EXPORT_ID_KEY, GraphSpec, Manifest, check_graph_io, check_score_side, load_manifest
 
@@ -89,11 +90,8 @@ class BackendUnavailableError(InputError):
 def import_openvino() -> Any:
     """``import openvino`` with its telemetry opted out first; a clear error when it is not installed."""
     os.environ[TELEMETRY_OPTOUT] = "1"  # forced, not defaulted: the runtime sends nothing, whatever the shell says
-    try:
-        import openvino
-    except ImportError as e:
-        raise BackendUnavailableError(f"the OpenVINO backend needs the openvino package ({e}): {INSTALL_HINT}") from None
-    return openvino
+    return optional_import("openvino", "openvino", "the OpenVINO backend", name="the openvino package",
+                           error=BackendUnavailableError)
 
 
 def onednn_isa_cap(environ: dict[str, str] | None = None) -> str | None:

@@ -370,7 +370,8 @@ def test_missing_trax_exits_2_with_install_hint(tmp_path):
     proc = _run([sys.executable, "-c", BLOCK_TRAX, str(tmp_path)])
     assert proc.returncode == 2, proc
     assert "Traceback" not in proc.stderr
-    assert proc.stderr.startswith("ettrack-vot: error: the TraX bindings are not installed"), proc.stderr
+    assert proc.stderr.startswith("ettrack-vot: error: the TraX protocol needs the TraX bindings (vot-trax), "
+                                  "which is not installed here"), proc.stderr
     assert "ettrack[vot]" in proc.stderr
 
 
