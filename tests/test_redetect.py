@@ -177,7 +177,9 @@ def test_redetect_leaves_the_boxes_alone_until_it_reacquires(demo_export, bundle
     strict = StatusParams(0.99995, 0.99998, 2, "score")  # above most of this clip's scores: it gets lost
     budget = 3
     base = _track(Tracker.from_export(demo_export, status=strict), frames, box)
-    red = _track(Tracker.from_export(demo_export, status=strict, redetect=RedetectParams(budget)), frames, box)
+    tracker = Tracker.from_export(demo_export, status=strict, redetect=RedetectParams(budget))
+    red = _track(tracker, frames, box)
+    assert tracker.last_result == red[-1] and tracker.redetect_params == RedetectParams(budget)
     assert any(r.status == LOST for r in base)
     first = next((i for i, r in enumerate(red) if r.reacquired), len(red))
     assert [r.box for r in base[:first]] == [r.box for r in red[:first]]
@@ -237,14 +239,18 @@ def test_reacquire_figures_on_a_constructed_clip():
     ious = np.array([1, 1, 0.9, np.nan, np.nan, 0, 0.1, 0.2, 0.8, 0.9])
     statuses = ["tracking", "tracking", "uncertain", "lost", "lost", "lost", "lost", "tracking", "lost", "tracking"]
     reacq = np.array([0, 0, 0, 0, 0, 0, 0, 1, 0, 1], bool)
+    boxes = gt.copy()
+    boxes[7] = [60, 70, 20, 20]  # centre (70, 80): outside the target's box (30..50, 40..60), a distractor
+    boxes[9] = [25, 35, 20, 20]  # centre (35, 45): inside
     assert rq.absence_stretches(absent) == [(3, 4)]
     assert rq.fully_back(gt, 4, (100, 100)) == 6
     assert rq.frames_to_reacquire(ious, gt, absent, (100, 100)) == [2.0]  # frame 8 is IoU 0.8, 2 after frame 6
     assert rq.frames_to_reacquire(np.zeros(10), gt, absent, (100, 100)) == [math.inf]
-    assert rq.false_reacquisitions(reacq, ious, absent) == 1  # frame 7 (IoU 0.2) is a distractor, 9 is right
+    assert rq.false_reacquisitions(reacq, boxes, gt, absent) == 1  # frame 7 is a distractor, 9 is right
+    assert rq.false_reacquisitions(np.eye(10, dtype=bool)[3], boxes, gt, absent) == 1  # absent: false
     assert rq.loss_onsets(statuses) == 2
-    c = rq.reacquire_counts(ious, gt, absent, statuses, reacq, (100, 100))
+    c = rq.reacquire_counts(boxes, ious, gt, absent, statuses, reacq, (100, 100))
     assert (c.reacquisitions, c.false_reacquisitions, c.losses, c.absent_frames, c.lost_on_absent) == (2, 1, 2, 2, 2)
-    total = c + rq.reacquire_counts(ious, gt, absent, statuses, None, (100, 100))
+    total = c + rq.reacquire_counts(boxes, ious, gt, absent, statuses, None, (100, 100))
     assert total.reacquire_frames == [2.0, 2.0] and total.false_share == 0.25 and total.lost_share == 1.0
     assert rq.absence_stretches(np.ones(3, bool)) == [(0, 2)] and rq.absence_stretches(np.zeros(3, bool)) == []
