@@ -18,9 +18,13 @@ import numpy as np
 
 from ettrack.common.parity import FP32_BOUND
 
-__all__ = ["DEMO_LAST_IOU", "DEMO_MEAN_IOU", "DEMO_MIN_IOU", "F64_CHAIN", "F64_COMPLEMENT", "F64_EPS", "F64_FEW_ULPS",
-           "F64_LIBM", "FP32_BOUND", "FPS_REL", "HAND_DECIMALS_REL", "SIGMOID_20_TAIL", "TORCH_REL_BOUND",
-           "UNREACHABLE_BOUND", "VOT_RECT_CENTRE_ABS", "rel_max_abs"]
+__all__ = ["BF16_MAX_ABS", "DECIMALS_6_ABS", "DECIMALS_8_ABS", "DEMO_LAST_IOU", "DEMO_MEAN_IOU", "DEMO_MIN_IOU",
+           "DEMO_PEAK_IOU_MIN", "DEMO_SIZE_BIAS_LOG_MAX", "DEMO_SIZE_SLOPE_MIN", "DEMO_SUCCESS50_MIN",
+           "F32_FEW_ULPS", "F64_CHAIN", "F64_COMPLEMENT", "F64_EPS", "F64_FEW_ULPS", "F64_LIBM", "F64_SUM_REL",
+           "FP16_FILE_RATIO_MAX", "FP16_WEIGHTS_REL", "FP32_BOUND", "FP32_IOU_MIN", "FPS_REL", "HAND_DECIMALS_REL",
+           "IOU_SELF_ABS", "MULTI_BOX_PX", "REF_TRACK_IOU_MIN", "RESULT_4_DECIMALS_ABS", "RESUME_WEIGHTS_ABS",
+           "SIGMOID_20_TAIL", "TORCH_REL_BOUND", "UNREACHABLE_BOUND", "VOT_BAG_AREA_REL", "VOT_RECT_CENTRE_ABS",
+           "VOT_RECT_SIDE_ABS", "rel_max_abs"]
 
 # ----------------------------------------------------------------------------- float32 networks
 
@@ -40,6 +44,42 @@ TORCH_REL_BOUND = 1e-5
 #: of onnxruntime vs PyTorch is ~1e-6-1e-5 (FP32_BOUND's derivation): float32 values of scale ~1 are 1.19e-7 apart,
 #: so any element the two kernels round differently differs by >= ~6e-8, five orders of magnitude above 1e-12.
 UNREACHABLE_BOUND = 1e-12
+
+#: A float32 result of a few (<= 8) operations (PyTorch's elementwise log1p / exp / mean, Sleef's AVX2 and AVX-512
+#: code paths alike, each within 1 ulp) against the same value reached another way, relative: each operation rounds to
+#: within eps32/2 = 6e-8 of its value (1 ulp = 1.2e-7 for the transcendental ones), <= 8 of them: <= 1e-6.
+F32_FEW_ULPS = 1e-6
+
+#: OpenVINO bf16 against onnxruntime fp32, in the network's units: reported, not held. bf16 keeps 8 bits of mantissa
+#: (2^-8 = 3.9e-3 relative per rounding), and the roundings of ~20 layers add as a random walk: ~2e-2 of the outputs'
+#: scale, O(1)-O(10) (template features, cls logits, reg / stride). 0.5 is far over FP32_BOUND (the figures are bf16's,
+#: not fp32's under another label) and far under the values (a broken graph, e.g. a layer in the wrong precision, gives
+#: differences of the values' own size).
+BF16_MAX_ABS = 0.5
+
+#: A checkpoint stored in float16 (the shipped demo weights) against its float32 source, outputs relative to their
+#: scale (cls logits absolute, their scale is ~1; reg / max(|reg|, 1)). float16 rounds each weight to 2^-11 = 4.9e-4
+#: relative (uniform within +-2.4e-4, rms 1.4e-4); a layer's output, a sum of K products each rounded independently,
+#: moves by ~1.4e-4 of its scale whatever K (the errors add as a random walk like the products), ~20 layers add as a
+#: random walk again: ~6e-4 of the scale rms, the max over 2 pairs' ~4000 outputs ~5 sigma: ~4e-3. 2e-2 leaves 5x for the attention's
+#: softmax, which multiplies relative errors by its logits' size; float16 itself is the same on every CPU (a storage
+#: format, rounded by the same conversion), only the float32 kernels after it differ, by ~1e-6 (TORCH_REL_BOUND).
+FP16_WEIGHTS_REL = 2e-2
+
+#: The float16 checkpoint's file against the float32 one's: every floating tensor takes half the bytes (0.5); what is
+#: not halved (the zip and pickle structure, the key names, the note: tens of KB on a ~35 MB file, < 1%) stays under
+#: 0.05. A ratio over 0.55 means a tensor was stored in float32.
+FP16_FILE_RATIO_MAX = 0.55
+
+#: A training run stopped and resumed against the uninterrupted run, max |weight difference|. The resume restores the
+#: weights, the SGD momentum and the data RNG exactly (torch.save is bitwise): the same float32 operations on the same
+#: batches, so the weights are bitwise equal on one machine (measured 0.0). What could differ is a kernel's summation
+#: order between the two processes: a gradient moves by ~TORCH_REL_BOUND of its scale, a weight by lr (<= 0.01) x the
+#: clipped gradient (norm <= 10) x 1e-5 x 3 steps / (1 - momentum 0.9) <= 3e-5 only if one element held the whole norm,
+#: and by ~1e-7 (float32's rounding of weights of size ~1) in practice. Replaying the wrong batch or losing the momentum
+#: moves the weights by ~lr x gradient, >= 1e-4 somewhere among the weights: 1e-5 is kept between the two (tightening
+#: it to ~1e-7 would catch nothing more and would hold the kernels' order, which is not the resume's to keep).
+RESUME_WEIGHTS_ABS = 1e-5
 
 
 def rel_max_abs(reference, candidate) -> float:
@@ -80,16 +120,62 @@ F64_LIBM = 1e-13
 #: tail", 1e-8 being 5x that tail.
 SIGMOID_20_TAIL = 1e-8
 
+#: A sum or a mean of N <= 4096 float64 values of one sign (per-frame IoUs and success indicators, the thresholds of a
+#: success curve, per-frame seconds) computed by the code under test and again by the test, possibly in another order
+#: or grouping (per sequence then over sequences; numpy's pairwise sum, whose blocking follows the SIMD width, AVX2 or
+#: AVX-512, against Python's left-to-right sum): each of the N - 1 additions rounds by <= eps/2 of its partial sum, so
+#: the two differ by <= (N - 1) * eps/2 * 2 of the total: 4096 * 2.2e-16 = 9.1e-13; 1e-12. Relative for sums of any
+#: scale (seconds -> FPS); absolute for means of values in [0, 1] (AUC, precision, AO), where the value is <= 1.
+#: Sized for the evaluations' largest reductions (OTB-100's longest sequence has 3872 frames), not for the few dozen
+#: frames of the tests' datasets, so that the bound does not change with a fixture's size.
+F64_SUM_REL = 1e-12
+
+#: ``iou(a, a) == 1`` for boxes with coordinates in [-500, 500] and sides in [0.01, 300] (the property test's ranges):
+#: the intersection's side is (x + w) - max(x, x), which recovers w only to half an ulp of |x + w| <= 800 (5.7e-14),
+#: i.e. 5.7e-12 relative on the smallest side 0.01; two sides: 1.1e-11 of the intersection's area; the union adds
+#: float64's eps to an area >= 1e-4 (2.2e-12 relative); IoU = I / (2A - I) moves by ~2x the intersection's error:
+#: <= 2.5e-11 in all. 1e-10 leaves 4x.
+IOU_SELF_ABS = 1e-10
+
 # ----------------------------------------------------------------------------- values written or computed by hand
 
 #: A product worked out by hand to 4 decimals (10031.0046): rounding to 4 decimals is <= 5e-5 absolute, 5e-9 relative;
 #: its factors were taken from 2-decimal vertices, whose rounding moves the product by up to ~1e-8 relative. 1e-7.
 HAND_DECIMALS_REL = 1e-7
 
-#: ../shared's vot_bag: groundtruth_rect.txt is the polygon's min/max rectangle written with 2 decimals, so its centre
-#: rx + rw/2 is within 0.005 + 0.0025 = 0.0075 of the exact rectangle's; the pysot box's centre is the mean of the
-#: polygon's 2-decimal vertices. 0.011 covers both roundings; measured 0.0025.
-VOT_RECT_CENTRE_ABS = 0.011
+#: ../shared's vot_bag (196 frames): groundtruth_rect.txt is the min/max rectangle of the 2-decimal polygon of
+#: groundtruth_polygon.txt, its sides rounded again to 2 decimals (measured: x, y equal to the polygon's minima, w, h
+#: within 0.01 of max - min). The rectangle's centre rx + rw/2 is then within 0.005 of the polygon's min/max midpoint;
+#: the pysot box's centre is the mean of the 4 vertices, which for a rectangle's opposite vertices equals that midpoint
+#: up to the vertices' rounding, (e_a + e_b - e_min - e_max) / 4 <= 0.005. 0.005 + 0.005 = 0.01 (float64 adds ~1e-13 on
+#: these fixed values, which are measured 0.0075 at most over the 196 frames, 0.0025 on the first).
+VOT_RECT_CENTRE_ABS = 0.01
+
+#: vot_bag's rectangle sides against max - min of its 2-decimal polygon: both are 2-decimal figures, rounded from
+#: values 0.01 apart at most (measured 0.01 exactly on h), plus float64's representation of the decimals (ulp(500)
+#: = 1.1e-13): one unit in the second decimal, 0.01, with 1e-4 for the representation: 0.0101.
+VOT_RECT_SIDE_ABS = 0.0101
+
+#: vot_bag: pysot's box area (w - 1)(h - 1) is the product of two polygon sides |p1p2| |p2p3|; against the polygon's
+#: shoelace area, relative. For the exact rectangle both are its area; the file's vertices are rounded to 2 decimals
+#: (each moved by <= 0.005 * sqrt(2) = 0.0071 px): the product of sides moves by <= 2 * 0.0071 (1/L1 + 1/L2), the
+#: shoelace area by <= 2 * 0.0071 * hypot(L1, L2) / (L1 L2), at most 9.3e-4 over the 196 frames (sides >= 46.8 px);
+#: measured 1.6e-4. 1e-3.
+VOT_BAG_AREA_REL = 1e-3
+
+#: A value written by hand to 8 decimals (a worked example's figures): within half a unit of the 8th decimal, 5e-9, plus
+#: float64's rounding of values <= 1e3 (1.1e-13): 6e-9.
+DECIMALS_8_ABS = 6e-9
+
+#: A value written to 6 decimals (vot_bag's first pysot box as the test states it): <= 5e-7 plus float64's rounding of
+#: values <= 1e3: 6e-7.
+DECIMALS_6_ABS = 6e-7
+
+#: A box written to a result file with 4 decimals (``{:.4f}``: eval's result files) and read back, against the box
+#: itself: <= 5e-5 px plus float64's rounding of values <= 1e4 px (1.8e-12): 6e-5. The box is the same float64 value on
+#: every CPU (OpenCV's NanoTrack gives integer-valued rectangles; a tracker run twice on the same frames in one
+#: library build gives the same box), so nothing else moves it.
+RESULT_4_DECIMALS_ABS = 6e-5
 
 #: A video's frame rate read back: the containers store it as a ratio of integers (AVI dwRate/dwScale, MP4 a
 #: timescale); OpenCV writes 12 fps as 12/1 and reads exactly 12.0 (opencv 4.x here). 1e-6 admits only the float
@@ -98,6 +184,33 @@ FPS_REL = 1e-6
 
 
 # ----------------------------------------------------------------------------- tracking the demo clip
+
+#: Per-frame IoU of two fp32 trackers that differ only in the kernels (ONNX fp32 vs the PyTorch-backed tracker over the
+#: quick bench's 16 frames; OpenVINO fp32 vs onnxruntime fp32 on the bundled clip's 60 frames, the bench's and
+#: ``ettrack-export --verify-backend``'s tracking figures). Each update's outputs differ by <= FP32_BOUND in the
+#: network's units on either CPU (AVX2 or AVX-512 kernels: common.parity), so reg by <= 1e-4 * 16 = 1.6e-3 search px;
+#: the clip's first box (44 x 36 px) gives a 256 crop of s_x = 161 frame px (0.63 frame px per crop px), so each box
+#: side moves by <= 1e-3 frame px, 1 - IoU <= 2e-3 / 44 + 2e-3 / 36 ~ 1e-4 per update: <= 1.5e-3 after 15 updates and
+#: <= 5.9e-3 after 59 if every difference added up in one direction (the tracker re-centres: they do not). 0.99 leaves
+#: 1.7x over that worst case at 60 frames, ~6x at 16; a peak flip (two score peaks within 1e-4 logits) is what it
+#: would catch.
+FP32_IOU_MIN = 0.99
+
+#: Per-frame IoU of our tracker (onnxruntime, the exported graphs of the authors' checkpoint) against the authors'
+#: PyTorch tracker's boxes on ../shared's seq_dev_orbit (50 frames, targets 15-52 px). The network's outputs differ by
+#: <= FP32_BOUND (network units) on any CPU, reg by <= 1.6e-3 search px; the smallest target (19 x 15 px: a template
+#: side of ~34 frame px, s_x ~ 68, 0.27 frame px per search px) moves by <= 4.3e-4 frame px per side per update,
+#: 1 - IoU <= 2 * 4.3e-4 (1/19 + 1/15) ~ 1e-4 per update, <= 5e-3 after 49 updates if all added up. 0.99 leaves 2x
+#: over that worst case.
+REF_TRACK_IOU_MIN = 0.99
+
+#: MultiTracker (the targets batched in one onnxruntime call) against one Tracker per target, max |box difference| in
+#: frame px over 20 frames of the bundled clip. The same graph and kernels on a batch of K vs K batches of 1: at most
+#: the sums' order changes with the blocking, ~1e-5 of an output's scale as TORCH_REL_BOUND derives for such
+#: reorderings (far under FP32_BOUND, which covers two different libraries), reg up to ~5 search px on the demo
+#: weights: <= 5e-5 search px, <= 1.1 frame px per search px for the largest target (80 x 60, s_x ~ 281): <= 5.5e-5
+#: frame px per update, 1.0e-3 after 19 updates if all added up in one direction (~2.4e-4 as a random walk). 1e-3.
+MULTI_BOX_PX = 1e-3
 
 
 #: IoU floors of the shipped demo weights tracking the bundled clip (60 frames) against its ground truth: mean,
@@ -108,3 +221,12 @@ FPS_REL = 1e-6
 #: and cannot add up to 0.1 over 60 frames unless the tracker loses the target, which is what the floors catch (a
 #: tracker that drifts off scores < 0.3 on the last frames).
 DEMO_MEAN_IOU, DEMO_MIN_IOU, DEMO_LAST_IOU = 0.7, 0.5, 0.8
+
+#: Floors of the shipped demo weights' size response (ettrack.train.diagnose.size_response, 48 seeded synthetic pairs,
+#: PyTorch fp32): they guard the recipe's stage 2, which made the box head measure size, not float noise. Measured
+#: slope 0.584, bias +0.068 (log), peak IoU 0.722, success@0.5 0.917; stage 1 alone gives slope -0.012, which the slope
+#: floor 0.4 (halfway) refuses. The figures are rounded to 3 decimals; the kernels of another CPU move the outputs by
+#: ~TORCH_REL_BOUND of their scale, which moves a figure by < 1e-3 unless a pair's peak flips (1/48 = 0.021 on
+#: success@0.5 and <= 0.02 on the mean IoU per pair); the floors sit 0.12-0.18 below the measured values (>= 5 pairs'
+#: flips) and |bias| 0.15 is 2x the measured 0.068.
+DEMO_SIZE_SLOPE_MIN, DEMO_SIZE_BIAS_LOG_MAX, DEMO_PEAK_IOU_MIN, DEMO_SUCCESS50_MIN = 0.4, 0.15, 0.6, 0.8
