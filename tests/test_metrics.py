@@ -27,6 +27,8 @@ from ettrack.eval.metrics import (
     success_curve,
 )
 
+from .bounds import F64_CHAIN, F64_FEW_ULPS, IOU_SELF_ABS
+
 BOX = [0.0, 0.0, 10.0, 10.0]
 
 
@@ -149,7 +151,7 @@ def test_iou_hand_values() -> None:
         [20, 20, 5, 5],  # disjoint: 0
         [0, 0, 10, 5],  # inside, half the area: 50 / 100 = 0.5
     )
-    np.testing.assert_allclose(iou(pred, gt), [1.0, 1 / 3, 42 / 158, 0.0, 0.5], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(iou(pred, gt), [1.0, 1 / 3, 42 / 158, 0.0, 0.5], rtol=0, atol=F64_FEW_ULPS)
     np.testing.assert_allclose(iou(gt, pred), iou(pred, gt), rtol=0, atol=0)
 
 
@@ -170,8 +172,8 @@ def test_iou_bound_clips_like_got10k() -> None:
     # image 20x20, gt [10,10,10,10]; pred [15,15,10,10] clipped to [15,15,5,5]:
     # overlap 5x5 = 25, union 100 + 25 - 25 = 100 -> 0.25 (unclipped: 25 / 175 = 1/7)
     gt, pred = boxes([10, 10, 10, 10]), boxes([15, 15, 10, 10])
-    assert iou(pred, gt)[0] == pytest.approx(1 / 7, abs=1e-15)
-    assert iou(pred, gt, bound=(20, 20))[0] == pytest.approx(0.25, abs=1e-15)
+    assert iou(pred, gt)[0] == pytest.approx(1 / 7, abs=F64_FEW_ULPS)
+    assert iou(pred, gt, bound=(20, 20))[0] == pytest.approx(0.25, abs=F64_FEW_ULPS)
 
 
 def test_center_errors_by_hand() -> None:
@@ -180,7 +182,8 @@ def test_center_errors_by_hand() -> None:
     # 3-4-5 triangle; NaN -> inf; 10,5 shift
     np.testing.assert_allclose(center_error(pred, gt), [5.0, np.inf, math.hypot(10, 5)])
     # per axis divided by the gt size: (0.3, 0.4) -> 0.5; (10/100, 5/50) = (0.1, 0.1) -> 0.1414
-    np.testing.assert_allclose(normalized_center_error(pred, gt), [0.5, np.inf, math.sqrt(0.02)], rtol=1e-12)
+    # a difference of two rounded quotients (0.595 - 0.495) loses <= 6x their relative precision, then a norm: ~10 eps
+    np.testing.assert_allclose(normalized_center_error(pred, gt), [0.5, np.inf, math.sqrt(0.02)], rtol=F64_CHAIN)
     # centre convention x + (w-1)/2 cancels in a difference: a width change moves the centre by dw/2
     assert center_error(boxes([0, 0, 12, 10]), boxes(BOX))[0] == pytest.approx(1.0)
 
@@ -228,7 +231,7 @@ def test_perfect_tracker_scores_20_of_21() -> None:
     s = evaluate_sequence(gt.copy(), gt)
     # IoU = 1 > t for the 20 thresholds 0 .. 0.95, not for 1.0: AUC = 20/21 = 0.95238...
     assert s.success_curve.tolist() == [1.0] * 20 + [0.0]
-    assert s.auc == pytest.approx(20 / 21, abs=1e-15)
+    assert s.auc == pytest.approx(20 / 21, abs=F64_FEW_ULPS)
     assert s.precision == 1.0 and s.norm_precision == 1.0
     assert s.ao == 1.0 and s.sr50 == 1.0 and s.sr75 == 1.0
 
@@ -316,7 +319,7 @@ def test_pysot_matches_toolkit_oracle_on_random_data() -> None:
         np.testing.assert_array_equal(s.success_curve, succ)
         np.testing.assert_array_equal(s.precision_curve, prec)
         np.testing.assert_array_equal(s.norm_precision_curve, nprec)
-        assert s.auc == pytest.approx(float(np.mean(succ)), abs=1e-15)
+        assert s.auc == pytest.approx(float(np.mean(succ)), abs=F64_FEW_ULPS)
         assert s.precision == prec[20] and s.norm_precision == nprec[20]
 
 
@@ -451,7 +454,7 @@ def test_iou_symmetric_and_bounded(pairs) -> None:
     np.testing.assert_array_equal(ab, ba)
     assert np.all((ab >= 0) & (ab <= 1))
     ident = iou(a, a)
-    np.testing.assert_allclose(ident, 1.0, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ident, 1.0, rtol=0, atol=IOU_SELF_ABS)
 
 
 @settings(max_examples=100, deadline=None)
