@@ -22,6 +22,7 @@ from ettrack.eval.datasets import (
 from ettrack.runtime.boxes import read_ground_truth
 
 from . import conftest
+from .bounds import DECIMALS_6_ABS, DECIMALS_8_ABS, F64_CHAIN, VOT_BAG_AREA_REL, VOT_RECT_CENTRE_ABS, VOT_RECT_SIDE_ABS
 
 SHARED_DATA = conftest.SHARED / "data"
 
@@ -107,8 +108,8 @@ def test_polygon_rotated_square_by_hand() -> None:
     # w = h = 20 / sqrt(2) + 1 = 15.1421356...; pysot x = y = 50 - (w - 1) / 2 = 50 - 7.0710678 = 42.9289322
     w = 20 / math.sqrt(2) + 1
     box = polygon_to_box([50, 40, 60, 50, 50, 60, 40, 50])
-    np.testing.assert_allclose(box, [50 - (w - 1) / 2, 50 - (w - 1) / 2, w, w], rtol=1e-12)
-    np.testing.assert_allclose(box, [42.92893219, 42.92893219, 15.14213562, 15.14213562], atol=1e-8)
+    np.testing.assert_allclose(box, [50 - (w - 1) / 2, 50 - (w - 1) / 2, w, w], rtol=F64_CHAIN)
+    np.testing.assert_allclose(box, [42.92893219, 42.92893219, 15.14213562, 15.14213562], atol=DECIMALS_8_ABS)
 
 
 def test_read_ground_truth_polygons(tmp_path: Path) -> None:
@@ -516,18 +517,19 @@ def test_real_vot_bag(tmp_path: Path) -> None:
     # rectangle, rounded to 2 decimals ...
     xs, ys = polygons[:, 0::2], polygons[:, 1::2]
     enclosing = np.stack([xs.min(1), ys.min(1), xs.max(1) - xs.min(1), ys.max(1) - ys.min(1)], axis=1)
-    np.testing.assert_allclose(rects, enclosing, atol=0.0101)
+    np.testing.assert_allclose(rects, enclosing, atol=VOT_RECT_SIDE_ABS)
     # ... while the pysot box keeps the same centre (pysot centre x + (w-1)/2 = the rectangle's
     # midpoint, within 0.01 px) and shrinks it to the polygon's area: (w-1)(h-1) = shoelace area.
-    np.testing.assert_allclose(gt[:, :2] + (gt[:, 2:] - 1) / 2, rects[:, :2] + rects[:, 2:] / 2, atol=0.01)
+    np.testing.assert_allclose(gt[:, :2] + (gt[:, 2:] - 1) / 2, rects[:, :2] + rects[:, 2:] / 2,
+                               atol=VOT_RECT_CENTRE_ABS)
     xs, ys = polygons[:, 0::2], polygons[:, 1::2]
     area = 0.5 * np.abs(np.sum(xs * np.roll(ys, -1, 1) - ys * np.roll(xs, -1, 1), axis=1))
-    np.testing.assert_allclose((gt[:, 2] - 1) * (gt[:, 3] - 1), area, rtol=1e-3)
+    np.testing.assert_allclose((gt[:, 2] - 1) * (gt[:, 3] - 1), area, rtol=VOT_BAG_AREA_REL)
     # so the pysot box is smaller than groundtruth_rect.txt when the bag is rotated (down to 0.45 of its
     # area), never larger by more than the +1 px
     ratio = gt[:, 2] * gt[:, 3] / (rects[:, 2] * rects[:, 3])
     assert 0.4 < ratio.min() < 0.5 and ratio.max() < 1.05
-    assert seq.init_box == pytest.approx((312.642051, 146.887786, 106.130898, 96.414429), abs=1e-6)
+    assert seq.init_box == pytest.approx((312.642051, 146.887786, 106.130898, 96.414429), abs=DECIMALS_6_ABS)
 
 
 def test_symlinked_sequence_keeps_its_link_name(tmp_path):
