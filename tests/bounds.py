@@ -47,7 +47,8 @@ UNREACHABLE_BOUND = 1e-12
 
 #: A float32 result of a few (<= 8) operations (PyTorch's elementwise log1p / exp / mean, Sleef's AVX2 and AVX-512
 #: code paths alike, each within 1 ulp) against the same value reached another way, relative: each operation rounds to
-#: within eps32/2 = 6e-8 of its value (1 ulp = 1.2e-7 for the transcendental ones), <= 8 of them: <= 1e-6.
+#: within eps32/2 = 6e-8 of its value (1 ulp = 1.2e-7 for the transcendental ones), <= 8 of them: <= 1e-6 (measured 0.0
+#: for weighted_bce of logits +-20, positives wrong vs negatives wrong).
 F32_FEW_ULPS = 1e-6
 
 #: OpenVINO bf16 against onnxruntime fp32, in the network's units: reported, not held. bf16 keeps 8 bits of mantissa
@@ -64,11 +65,12 @@ BF16_MAX_ABS = 0.5
 #: random walk again: ~6e-4 of the scale rms, the max over 2 pairs' ~4000 outputs ~5 sigma: ~4e-3. 2e-2 leaves 5x for the attention's
 #: softmax, which multiplies relative errors by its logits' size; float16 itself is the same on every CPU (a storage
 #: format, rounded by the same conversion), only the float32 kernels after it differ, by ~1e-6 (TORCH_REL_BOUND).
+#: Measured on the Xeon (seeded random-init model, 2 pairs): reg 2.5e-3, cls 1.5e-5.
 FP16_WEIGHTS_REL = 2e-2
 
 #: The float16 checkpoint's file against the float32 one's: every floating tensor takes half the bytes (0.5); what is
 #: not halved (the zip and pickle structure, the key names, the note: tens of KB on a ~35 MB file, < 1%) stays under
-#: 0.05. A ratio over 0.55 means a tensor was stored in float32.
+#: 0.05 (measured 0.503). A ratio over 0.55 means a tensor was stored in float32.
 FP16_FILE_RATIO_MAX = 0.55
 
 #: A training run stopped and resumed against the uninterrupted run, max |weight difference|. The resume restores the
@@ -117,7 +119,8 @@ F64_CHAIN = 1e-14
 F64_LIBM = 1e-13
 
 #: The score of a peak of logit 20 times an unpenalised window is sigmoid(20) = 1 - 2.06e-9: "1 up to the logistic's
-#: tail", 1e-8 being 5x that tail.
+#: tail", 1e-8 being 5x that tail. Likewise the BCE of logits +-20 on the right side: log1p(exp(-20)) = 2.06e-9 per
+#: element (measured 1.03e-9 for train.targets.weighted_bce's weighted mean: float32 represents it to 6e-8 relative).
 SIGMOID_20_TAIL = 1e-8
 
 #: A sum or a mean of N <= 4096 float64 values of one sign (per-frame IoUs and success indicators, the thresholds of a

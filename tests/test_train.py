@@ -23,6 +23,18 @@ from ettrack.runtime import track_math as rt_math  # noqa: E402
 from ettrack.train import synthetic, targets  # noqa: E402
 from ettrack.train.train import TrainConfig, latest_checkpoint, lr_at, train  # noqa: E402
 
+from .bounds import (  # noqa: E402
+    DEMO_PEAK_IOU_MIN,
+    DEMO_SIZE_BIAS_LOG_MAX,
+    DEMO_SIZE_SLOPE_MIN,
+    DEMO_SUCCESS50_MIN,
+    F32_FEW_ULPS,
+    FP16_FILE_RATIO_MAX,
+    FP16_WEIGHTS_REL,
+    RESUME_WEIGHTS_ABS,
+    SIGMOID_20_TAIL,
+)
+
 torch.set_num_threads(1)
 
 MAGENTA = (255, 0, 255)
@@ -246,11 +258,11 @@ def test_weighted_bce_hand_examples():
     label = torch.tensor([[1.0, 0.0, 0.0, 0.0]])
     assert torch.isclose(targets.weighted_bce(torch.zeros(1, 4), label), torch.tensor(math.log(2)))
     good = torch.tensor([[20.0, -20.0, -20.0, -20.0]])
-    assert targets.weighted_bce(good, label) < 1e-6
+    assert targets.weighted_bce(good, label) < SIGMOID_20_TAIL  # -log sigmoid(20) = log1p(exp(-20)) = 2.06e-9
     # positives and negatives weigh the same whatever their numbers: one wrong positive costs as much as 3 wrong negatives
     bad_pos = torch.tensor([[-20.0, -20.0, -20.0, -20.0]])
     bad_neg = torch.tensor([[20.0, 20.0, 20.0, 20.0]])
-    assert torch.isclose(targets.weighted_bce(bad_pos, label), targets.weighted_bce(bad_neg, label), rtol=1e-4)
+    assert torch.isclose(targets.weighted_bce(bad_pos, label), targets.weighted_bce(bad_neg, label), rtol=F32_FEW_ULPS)
     # no positive at all: half the negatives' BCE (Ocean)
     none = targets.weighted_bce(torch.zeros(1, 4), torch.zeros(1, 4))
     assert torch.isclose(none, torch.tensor(0.5 * math.log(2)))
@@ -324,7 +336,7 @@ def test_training_steps_checkpoint_and_resume(tmp_path):
     b = torch.load(tmp_path / "split" / "weights.pth", weights_only=True)["state_dict"]
     assert a.keys() == b.keys()
     worst = max(float((a[k].double() - b[k].double()).abs().max()) for k in a if a[k].is_floating_point())
-    assert worst < 1e-5, worst
+    assert worst < RESUME_WEIGHTS_ABS, worst
 
     # a finished run does nothing more
     again = train(_cfg(tmp_path / "split"))
@@ -356,12 +368,12 @@ def test_ship_writes_float16_with_the_demo_note(tmp_path):
     figures = ship(tmp_path / "fp32.pth", tmp_path / "demo.pth", check_pairs=2)
     state = torch.load(tmp_path / "demo.pth", weights_only=True)["state_dict"]
     assert all(v.dtype == torch.float16 for v in state.values() if v.is_floating_point())
-    assert (tmp_path / "demo.pth").stat().st_size < 0.55 * (tmp_path / "fp32.pth").stat().st_size
+    assert (tmp_path / "demo.pth").stat().st_size < FP16_FILE_RATIO_MAX * (tmp_path / "fp32.pth").stat().st_size
     assert checkpoint_note(tmp_path / "demo.pth") == DEMO_NOTE and checkpoint_note(tmp_path / "fp32.pth") is None
     shipped = load_model(tmp_path / "demo.pth")  # strict; float16 values in the float32 model
     assert all(p.dtype == torch.float32 for p in shipped.parameters())
     # float16 keeps ~3 decimal digits: the outputs move by about that much, and the figures say so
-    assert 0 < figures["reg_max_rel"] < 2e-2 and figures["cls_max_abs"] < 2e-2
+    assert 0 < figures["reg_max_rel"] < FP16_WEIGHTS_REL and figures["cls_max_abs"] < FP16_WEIGHTS_REL
     assert json.loads((tmp_path / "demo.json").read_text()) == figures
 
 
@@ -384,8 +396,8 @@ def test_shipped_demo_weights_measure_size():
     from ettrack.train.diagnose import size_response
 
     r = size_response(load_model(DEMO_WEIGHTS), pairs=48)
-    assert r["size_slope"] > 0.4 and abs(r["size_bias_log"]) < 0.15, r
-    assert r["peak_iou"] > 0.6 and r["success50"] > 0.8, r
+    assert r["size_slope"] > DEMO_SIZE_SLOPE_MIN and abs(r["size_bias_log"]) < DEMO_SIZE_BIAS_LOG_MAX, r
+    assert r["peak_iou"] > DEMO_PEAK_IOU_MIN and r["success50"] > DEMO_SUCCESS50_MIN, r
 
 
 def test_train_commands_refuse_a_missing_checkpoint_in_one_line(tmp_path, capsys):
