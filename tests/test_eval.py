@@ -25,7 +25,8 @@ from ettrack.eval.cli import EXIT_PARTIAL, main
 from ettrack.eval.datasets import load_dataset, read_ground_truth
 from ettrack.eval.metrics import aggregate, evaluate_sequence
 
-from .conftest import OTB_CROSSING, REPO, SHARED, VOT_BAG, need
+from .bounds import F64_FEW_ULPS, F64_SUM_REL, RESULT_4_DECIMALS_ABS
+from .conftest import OTB_CROSSING, REPO, SHARED, VOT_BAG, export_copy, need, unchanged
 
 ORBIT = REPO / "runtime" / "data" / "orbit"
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -192,11 +193,11 @@ def test_end_to_end_otb(otb_run: tuple[Result, Path], otb_dataset: Path) -> None
     want = expected_summary(otb_dataset, "otb", results, "ettrack")
     assert ours["n_sequences"] == len(names) and ours["missing"] == []
     for key in ("auc", "precision", "norm_precision", "ao"):
-        assert ours[key] == pytest.approx(want[key], abs=1e-12), key
-    assert ours["success_curve"] == pytest.approx(want["success_curve"], abs=1e-12)
+        assert ours[key] == pytest.approx(want[key], abs=F64_SUM_REL), key
+    assert ours["success_curve"] == pytest.approx(want["success_curve"], abs=F64_SUM_REL)
     n_frames = sum(len(by_name[n].frames) for n in names)
     seconds = sum(np.loadtxt(results / "ettrack" / f"{n}_time.txt").sum() for n in names)
-    assert ours["fps"] == pytest.approx(n_frames / seconds, rel=1e-6)
+    assert ours["fps"] == pytest.approx(n_frames / seconds, rel=F64_SUM_REL)
     per_seq = json.loads((results / "per_sequence.json").read_text())["ettrack"]
     assert [s["name"] for s in per_seq] == names
     assert f"| {100 * ours['auc']:.1f} |" in (results / "summary.md").read_text()
@@ -354,16 +355,14 @@ def test_no_verify_skips_the_first_use_check(demo_export: Path, small_otb: Path,
     """--no-verify reaches load_backend (and the workers): OpenVINO fp32 on an export it never ran loads without the
     check, so nothing is recorded, neither in the export folder nor in the user's cache."""
     pytest.importorskip("openvino")
-    export = tmp_path / "export"
-    shutil.copytree(demo_export, export)
-    before = {p.name: p.read_bytes() for p in export.iterdir()}
+    export = export_copy(demo_export, tmp_path / "export")  # no backend record of earlier loads in its manifest
     cache = tmp_path / "cache"
     cache.mkdir()
     monkeypatch.setenv("XDG_CACHE_HOME", str(cache))
-    r = run_eval("--onnx", export, "--dataset", small_otb, "--format", "otb", "--results", tmp_path / "R",
-                 "--backend", "openvino", "--no-verify")
+    with unchanged(export):
+        r = run_eval("--onnx", export, "--dataset", small_otb, "--format", "otb", "--results", tmp_path / "R",
+                     "--backend", "openvino", "--no-verify")
     assert r.exit_code == 0, r.output
-    assert {p.name: p.read_bytes() for p in export.iterdir()} == before
     assert not list(cache.rglob("*")), list(cache.rglob("*"))
 
 
@@ -420,7 +419,7 @@ def test_got10k_layout(demo_export: Path, tmp_path: Path) -> None:
     want = expected_summary(dataset, "got10k", results, "ettrack", style="got10k", image_size=(319, 239))
     for key in ("ao", "sr50", "sr75"):
         assert 0.0 <= ours[key] <= 1.0
-        assert ours[key] == pytest.approx(want[key], abs=1e-12), key
+        assert ours[key] == pytest.approx(want[key], abs=F64_SUM_REL), key
     assert ours["n_frames"] == 2 * 7  # frame 0 is not scored
     md = (results / "summary.md").read_text()
     assert "| tracker | AO | SR0.5 | SR0.75 |" in md and "| ettrack |" in md
@@ -443,7 +442,7 @@ def test_got10k_results_only_clips_to_exact_image_size(tmp_path: Path) -> None:
     assert r.exit_code == 0, r.output
     s = json.loads((tmp_path / "R" / "summary.json").read_text())["trackers"]["T"]
     assert s["n_frames"] == 4
-    assert s["ao"] == pytest.approx(1200 / 1640, abs=1e-9)
+    assert s["ao"] == pytest.approx(1200 / 1640, abs=F64_FEW_ULPS)  # one division, a mean of 4 equal values
     assert s["sr50"] == 1.0 and s["sr75"] == 0.0
     # the per-sequence table holds AO in this mode, and its column says so
     per_seq = (tmp_path / "R" / "per_sequence.md").read_text()
@@ -535,7 +534,7 @@ def test_bad_sequences_fail_alone(demo_export: Path, tmp_path: Path) -> None:
     assert len(result_lines(results / "ettrack" / "good.txt")) == 10
     ours = summary["trackers"]["ettrack"]
     assert ours["n_sequences"] == 1 and ours["missing"] == []  # garbage is listed once, under failed
-    assert ours["auc"] == pytest.approx(expected_summary(root, "otb", results, "ettrack")["auc"], abs=1e-12)
+    assert ours["auc"] == pytest.approx(expected_summary(root, "otb", results, "ettrack")["auc"], abs=F64_SUM_REL)
     assert [s["name"] for s in json.loads((results / "per_sequence.json").read_text())["ettrack"]] == ["good"]
 
 
@@ -569,7 +568,7 @@ def test_vot_bag(demo_export: Path, tmp_path: Path) -> None:
     s = json.loads((results / "summary.json").read_text())
     assert s["dataset"] == "vot" and s["mode"] == "pysot"
     assert s["trackers"]["ettrack"]["auc"] == pytest.approx(
-        expected_summary(tmp_path / "vot", "vot", results, "ettrack")["auc"], abs=1e-12)
+        expected_summary(tmp_path / "vot", "vot", results, "ettrack")["auc"], abs=F64_SUM_REL)
 
 
 def test_damaged_result_is_retracked_not_fatal(tmp_path):
@@ -605,7 +604,7 @@ def test_peers_tracked_and_reported_beside_ours(demo_export: Path, tmp_path: Pat
     assert sorted(summary["trackers"]) == ["ettrack", "nanotrack", "vittrack"]
     for kind in ("nanotrack", "vittrack"):
         assert summary["trackers"][kind]["auc"] == pytest.approx(
-            expected_summary(root, "otb", results, kind)["auc"], abs=1e-12)
+            expected_summary(root, "otb", results, kind)["auc"], abs=F64_SUM_REL)
         assert f"| {kind} |" in (results / "summary.md").read_text()
     # the stored boxes are what OpenCV's tracker gives on these frames, run here directly
     seq = load_dataset(root, "otb").sequences[0]
@@ -614,7 +613,7 @@ def test_peers_tracked_and_reported_beside_ours(demo_export: Path, tmp_path: Pat
     peer.init(frames[0], seq.init_box)
     direct = [tuple(seq.init_box)] + [peer.update(f).box for f in frames[1:]]
     stored = np.loadtxt(results / "nanotrack" / "orbitA.txt", delimiter=",")
-    np.testing.assert_allclose(stored, np.array(direct), atol=1e-3)
+    np.testing.assert_allclose(stored, np.array(direct), atol=RESULT_4_DECIMALS_ABS)
     # NanoTrack is a trained tracker: on the bundled orbit clip it follows the object
     assert summary["trackers"]["nanotrack"]["auc"] > 0.5
 
