@@ -86,6 +86,46 @@ def fps_check(onnx: Path, threads: int, budget: int, rounds: int = 3) -> None:
         print(f"  {k}: {1 / np.median(v):.1f} FPS (median update {1000 * np.median(v):.1f} ms)")
 
 
+def paste_reentry(video: Path, boxes: Path, other: Path, out: Path, before: int = 80, away: int = 40,
+                  shift: int = 880) -> Path:
+    """The issue's real-frame re-entry clip, LaSOT layout: ``video``'s frames on a canvas ``shift`` px wider,
+    at the left for ``before`` frames, then ``away`` frames of ``other`` (an image folder) where they were, the
+    target absent, then the rest of ``video`` ``shift`` px to the right. Grey elsewhere."""
+    import cv2
+
+    cap = cv2.VideoCapture(str(video))
+    frames = []
+    while True:
+        ok, f = cap.read()
+        if not ok:
+            break
+        frames.append(f)
+    gt = np.loadtxt(boxes, delimiter=",").reshape(-1, 4)
+    h, w = frames[0].shape[:2]
+    others = [cv2.resize(cv2.imread(str(p)), (w, h)) for p in sorted((other / "img").glob("*.jpg"))[:away]]
+    (out / "img").mkdir(parents=True, exist_ok=True)
+    lines, gone = [], []
+    k = 0
+    for i in range(len(frames) + away):
+        canvas = np.full((h, w + shift, 3), 114, np.uint8)
+        if before <= i < before + away:
+            canvas[:, :w] = others[(i - before) % len(others)]
+            lines.append("0,0,0,0")
+            gone.append(1)
+        else:
+            dx = 0 if i < before else shift
+            canvas[:, dx:dx + w] = frames[k]
+            x, y, bw, bh = gt[k]
+            lines.append(f"{x + dx:.2f},{y:.2f},{bw:.2f},{bh:.2f}")
+            gone.append(0)
+            k += 1
+        cv2.imwrite(str(out / "img" / f"{i + 1:04d}.jpg"), canvas, [cv2.IMWRITE_JPEG_QUALITY, 95])
+    write_atomic(out / "groundtruth.txt", "\n".join(lines) + "\n")
+    write_atomic(out / "out_of_view.txt", ",".join(map(str, gone)) + "\n")
+    write_atomic(out / "full_occlusion.txt", ",".join("0" for _ in gone) + "\n")
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--onnx", type=Path, required=True)
@@ -96,13 +136,20 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=120)
     ap.add_argument("--budget", type=int, default=RedetectParams().budget)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--real", type=Path, nargs=2, metavar=("VOT_DIR", "OTHER_DIR"),
+                    help="instead of generated clips: the real-frame re-entry clip built from VOT_DIR (a .avi and "
+                         "groundtruth_rect.txt, ../shared/data/vot_bag) and OTHER_DIR's frames (otb_crossing)")
     ap.add_argument("--status", action="append", default=[], metavar="QUANTITY,LOST_BELOW,TRACK_ABOVE,FRAMES",
                     help="status thresholds to compare (repeatable; default: the export's own)")
     args = ap.parse_args()
     if args.fps:
         fps_check(args.onnx, args.threads, args.budget)
         return
-    write_reentry_clips(args.out, args.count, args.first_seed, frames=args.frames)
+    if args.real:
+        vot, other = args.real
+        paste_reentry(next(vot.glob("*.avi")), vot / "groundtruth_rect.txt", other, args.out / "bag_reentry")
+    else:
+        write_reentry_clips(args.out, args.count, args.first_seed, frames=args.frames)
     seqs = list(load_dataset(args.out, "lasot"))
     rows, records = {}, {}
     statuses = [None] + [StatusParams(float(lo), float(hi), int(k), q)
