@@ -27,7 +27,7 @@ from ettrack.eval.metrics import (
     success_curve,
 )
 
-from .bounds import F64_CHAIN, F64_FEW_ULPS, IOU_SELF_ABS
+from .bounds import F64_CHAIN, F64_FEW_ULPS, F64_SUM_REL, IOU_SELF_ABS
 
 BOX = [0.0, 0.0, 10.0, 10.0]
 
@@ -180,12 +180,12 @@ def test_center_errors_by_hand() -> None:
     gt = boxes(BOX, BOX, [0, 0, 100, 50])
     pred = boxes([3, 4, 10, 10], [np.nan, 0, 10, 10], [10, 5, 100, 50])
     # 3-4-5 triangle; NaN -> inf; 10,5 shift
-    np.testing.assert_allclose(center_error(pred, gt), [5.0, np.inf, math.hypot(10, 5)])
+    np.testing.assert_allclose(center_error(pred, gt), [5.0, np.inf, math.hypot(10, 5)], rtol=F64_FEW_ULPS)
     # per axis divided by the gt size: (0.3, 0.4) -> 0.5; (10/100, 5/50) = (0.1, 0.1) -> 0.1414
     # a difference of two rounded quotients (0.595 - 0.495) loses <= 6x their relative precision, then a norm: ~10 eps
     np.testing.assert_allclose(normalized_center_error(pred, gt), [0.5, np.inf, math.sqrt(0.02)], rtol=F64_CHAIN)
     # centre convention x + (w-1)/2 cancels in a difference: a width change moves the centre by dw/2
-    assert center_error(boxes([0, 0, 12, 10]), boxes(BOX))[0] == pytest.approx(1.0)
+    assert center_error(boxes([0, 0, 12, 10]), boxes(BOX))[0] == pytest.approx(1.0, abs=F64_FEW_ULPS)
 
 
 # --------------------------------------------------------------------------- #
@@ -217,7 +217,7 @@ def test_norm_precision_curve_thresholds() -> None:
 
 
 def test_auc_is_mean_of_points() -> None:
-    assert auc([1, 0, 0.5]) == pytest.approx(0.5)
+    assert auc([1, 0, 0.5]) == pytest.approx(0.5, abs=F64_SUM_REL)
     assert math.isnan(success_curve([], n_frames=0)[0])
 
 
@@ -241,14 +241,14 @@ def test_shifted_boxes_by_hand() -> None:
     s = evaluate_sequence(gt + [5, 0, 0, 0], gt)
     # IoU 1/3 > t for t = 0, .05, .1, .15, .2, .25, .3: 7 of 21 points -> AUC = 7/21 = 1/3
     assert s.success_curve.tolist() == [1.0] * 7 + [0.0] * 14
-    assert s.auc == pytest.approx(1 / 3)
+    assert s.auc == pytest.approx(1 / 3, abs=F64_SUM_REL)
     # centre error 5 px: fails t = 0..4, passes 5..50; precision at 20 px = 1
     assert s.precision_curve.tolist() == [0.0] * 5 + [1.0] * 46
     assert s.precision == 1.0
     # normalised error 5/10 = 0.5 > 0.2
     assert s.norm_precision == 0.0
-    np.testing.assert_allclose(s.ious, [1 / 3] * 3)
-    np.testing.assert_allclose(s.center_errors, [5.0] * 3)
+    np.testing.assert_allclose(s.ious, [1 / 3] * 3, rtol=F64_FEW_ULPS)
+    np.testing.assert_allclose(s.center_errors, [5.0] * 3, rtol=F64_FEW_ULPS)
 
 
 def test_precision_and_norm_precision_by_hand() -> None:
@@ -260,7 +260,7 @@ def test_precision_and_norm_precision_by_hand() -> None:
     # normalised: 0.1414, 0.3, 0, 15/50 = 0.3 -> 2 of 4 within 0.2
     assert s.norm_precision == 0.5
     # IoUs: (90*45)/(5000*2-4050) = 0.6807, (70*50)/(10000-3500) = 0.5385, 1, (100*35)/(10000-3500) = 0.5385
-    np.testing.assert_allclose(s.ious, [4050 / 5950, 3500 / 6500, 1.0, 3500 / 6500])
+    np.testing.assert_allclose(s.ious, [4050 / 5950, 3500 / 6500, 1.0, 3500 / 6500], rtol=F64_FEW_ULPS)
 
 
 def test_pysot_invalid_ground_truth_frames() -> None:
@@ -270,7 +270,7 @@ def test_pysot_invalid_ground_truth_frames() -> None:
     # success: frames 0, 1 have IoU 1; frames 2 (NaN gt) and 3 (w = h = 0) get IoU -1, failing every
     # threshold; the denominator stays 4: success = 2/4 for t < 1, 0 at t = 1 -> AUC = 20 * 0.5 / 21
     assert s.success_curve.tolist() == [0.5] * 20 + [0.0]
-    assert s.auc == pytest.approx(10 / 21)
+    assert s.auc == pytest.approx(10 / 21, abs=F64_SUM_REL)
     # precision: pysot masks frames whose gt centre is not > 0 (NaN row; 0,0,0,0 -> centre -0.5) with
     # distance -1, which passes every threshold: all 4 frames count as precise
     assert s.precision_curve.tolist() == [1.0] * 51
@@ -291,7 +291,7 @@ def test_nan_predictions_fail() -> None:
     assert s.success_curve[10] == 0.5 and s.precision == 0.5 and s.norm_precision == 0.5
     g = evaluate_sequence(pred, gt, "got10k")
     # frames 1..3 scored: IoU 0, 1, 0 -> AO 1/3 (the toolkit itself would give NaN)
-    assert g.ao == pytest.approx(1 / 3) and g.n_evaluated == 3
+    assert g.ao == pytest.approx(1 / 3, abs=F64_SUM_REL) and g.n_evaluated == 3
 
 
 def test_pysot_lasot_absent_frames_count_as_failures() -> None:
@@ -302,7 +302,7 @@ def test_pysot_lasot_absent_frames_count_as_failures() -> None:
     assert s.success_curve[10] == 0.75 and s.precision == 0.75 and s.norm_precision == 0.75
     assert np.isnan(s.ious[2])
     # even a perfect box on the hidden frame does not help
-    assert evaluate_sequence(gt, gt, visible=visible).auc == pytest.approx(0.75 * 20 / 21)
+    assert evaluate_sequence(gt, gt, visible=visible).auc == pytest.approx(0.75 * 20 / 21, abs=F64_SUM_REL)
 
 
 def test_pysot_matches_toolkit_oracle_on_random_data() -> None:
@@ -334,20 +334,20 @@ def test_got10k_excludes_first_frame_and_hidden_frames() -> None:
     # frame 0 is wrong but excluded; frame 3 is wrong but hidden (cover 0)
     s = evaluate_sequence(pred, gt, "got10k", visible=[True, True, True, False, True])
     # scored frames 1, 2, 4: IoU 1, 1/3, 1 (inter / (union + eps): 1 - 1e-18 rounds to 1)
-    np.testing.assert_allclose(s.eval_ious, [1.0, 1 / 3, 1.0])
+    np.testing.assert_allclose(s.eval_ious, [1.0, 1 / 3, 1.0], rtol=F64_FEW_ULPS)
     assert s.n_evaluated == 3
-    assert s.ao == pytest.approx(7 / 9)
-    assert s.sr50 == pytest.approx(2 / 3) and s.sr75 == pytest.approx(2 / 3)
+    assert s.ao == pytest.approx(7 / 9, abs=F64_SUM_REL)
+    assert s.sr50 == pytest.approx(2 / 3, abs=F64_SUM_REL) and s.sr75 == pytest.approx(2 / 3, abs=F64_SUM_REL)
     assert np.isnan(s.ious[0]) and np.isnan(s.ious[3])
 
 
 def test_got10k_image_bound() -> None:
     gt = boxes([10, 10, 10, 10], [10, 10, 10, 10])
     pred = boxes([10, 10, 10, 10], [15, 15, 10, 10])
-    assert evaluate_sequence(pred, gt, "got10k", image_size=(20, 20)).ao == pytest.approx(0.25)
-    assert evaluate_sequence(pred, gt, "got10k").ao == pytest.approx(1 / 7)
+    assert evaluate_sequence(pred, gt, "got10k", image_size=(20, 20)).ao == pytest.approx(0.25, abs=F64_FEW_ULPS)
+    assert evaluate_sequence(pred, gt, "got10k").ao == pytest.approx(1 / 7, abs=F64_FEW_ULPS)
     # pysot never clips
-    assert evaluate_sequence(pred, gt, "pysot", image_size=(20, 20)).ious[1] == pytest.approx(1 / 7)
+    assert evaluate_sequence(pred, gt, "pysot", image_size=(20, 20)).ious[1] == pytest.approx(1 / 7, abs=F64_FEW_ULPS)
 
 
 def test_got10k_iou_matches_rect_iou_oracle() -> None:
@@ -382,12 +382,12 @@ def test_got10k_metrics_concatenates_frames() -> None:
     b = np.array([0.4, 0.8, 0.76, 0.1])
     m = got10k_metrics({"a": a, "b": b})
     # all 6 frames: sum 3.56 -> AO 0.59333; > 0.5: 0.9, 0.6, 0.8, 0.76 -> 4/6; > 0.75: 0.9, 0.8, 0.76 -> 3/6
-    assert m["ao"] == pytest.approx(3.56 / 6)
-    assert m["sr50"] == pytest.approx(4 / 6) and m["sr75"] == pytest.approx(0.5)
+    assert m["ao"] == pytest.approx(3.56 / 6, abs=F64_SUM_REL)
+    assert m["sr50"] == pytest.approx(4 / 6, abs=F64_SUM_REL) and m["sr75"] == pytest.approx(0.5, abs=F64_SUM_REL)
     # per-sequence mean (not the toolkit's AO): (0.75 + 0.515) / 2
-    assert m["ao_seq_mean"] == pytest.approx(0.6325)
+    assert m["ao_seq_mean"] == pytest.approx(0.6325, abs=F64_SUM_REL)
     assert m["n_frames"] == 6 and len(m["success_curve"]) == 101
-    assert m["success_curve"][0] == 1.0 and m["success_curve"][50] == pytest.approx(4 / 6)
+    assert m["success_curve"][0] == 1.0 and m["success_curve"][50] == pytest.approx(4 / 6, abs=F64_SUM_REL)
     # strict: exactly 0.5 is no success
     assert got10k_metrics([np.array([0.5, 0.75])])["sr50"] == 0.5
     assert got10k_metrics([np.array([0.5, 0.75])])["sr75"] == 0.0
@@ -401,12 +401,12 @@ def test_aggregate_pysot_means_over_sequences() -> None:
     far = evaluate_sequence(gt + [30, 0, 0, 0], gt, name="f")  # AUC 0, precision 0
     summary = aggregate([perfect, shifted, far])
     assert summary["mode"] == "pysot" and summary["n_sequences"] == 3 and summary["n_frames"] == 9
-    assert summary["auc"] == pytest.approx((20 / 21 + 1 / 3 + 0) / 3)
-    assert summary["auc"] == pytest.approx(np.mean(summary["success_curve"]))
-    assert summary["precision"] == pytest.approx(2 / 3)
-    assert summary["norm_precision"] == pytest.approx(1 / 3)
+    assert summary["auc"] == pytest.approx((20 / 21 + 1 / 3 + 0) / 3, abs=F64_SUM_REL)
+    assert summary["auc"] == pytest.approx(np.mean(summary["success_curve"]), abs=F64_SUM_REL)
+    assert summary["precision"] == pytest.approx(2 / 3, abs=F64_SUM_REL)
+    assert summary["norm_precision"] == pytest.approx(1 / 3, abs=F64_SUM_REL)
     # frame-weighted AO over the pysot denominators: (3 * 1 + 3 * 1/3 + 0) / 9
-    assert summary["ao"] == pytest.approx(4 / 9)
+    assert summary["ao"] == pytest.approx(4 / 9, abs=F64_SUM_REL)
     import json
 
     json.dumps(summary)  # JSON-friendly
