@@ -277,27 +277,27 @@ def test_results_only_compare_by_hand(tmp_path: Path) -> None:
     # Perfect: IoU = 1 on every frame (frame 0 counts in pysot mode); success(t) = #{IoU > t} / T, strict,
     # so every threshold but t = 1.0 succeeds: AUC = 20/21. Centre error 0 -> precision@20 px = 1,
     # normalised error 0 -> norm. precision@0.2 = 1.
-    assert s["Perfect"]["auc"] == pytest.approx(20 / 21)
+    assert s["Perfect"]["auc"] == pytest.approx(20 / 21, abs=F64_SUM_REL)
     assert s["Perfect"]["precision"] == 1.0 and s["Perfect"]["norm_precision"] == 1.0
     assert s["Perfect"]["success_curve"] == [1.0] * 20 + [0.0]
-    assert s["Perfect"]["fps"] == pytest.approx(100.0)
+    assert s["Perfect"]["fps"] == pytest.approx(100.0, rel=F64_SUM_REL)
 
     # Shifted by 20 px in x: intersection 20 x 40 = 800, union 1600 + 1600 - 800 = 2400, IoU = 1/3 on every
     # frame. IoU > t for t = 0, 0.05, ..., 0.30 (7 thresholds; 0.35 > 1/3): AUC = 7/21 = 1/3.
     # Centre distance exactly 20 px: 20 <= 20 passes, so precision@20 = 1, precision@19 = 0.
     # Normalised distance 20/40 = 0.5 > 0.2: norm. precision@0.2 = 0.
-    assert s["Shifted"]["auc"] == pytest.approx(7 / thresholds)
+    assert s["Shifted"]["auc"] == pytest.approx(7 / thresholds, abs=F64_SUM_REL)
     assert s["Shifted"]["success_curve"] == [1.0] * 7 + [0.0] * 14
     assert s["Shifted"]["precision"] == 1.0
     assert s["Shifted"]["precision_curve"][19] == 0.0 and s["Shifted"]["precision_curve"][20] == 1.0
     assert s["Shifted"]["norm_precision"] == 0.0
-    assert s["Shifted"]["ao"] == pytest.approx(1 / 3)  # pysot mode: mean IoU over all frames
+    assert s["Shifted"]["ao"] == pytest.approx(1 / 3, abs=F64_SUM_REL)  # pysot mode: mean IoU over all frames
     assert s["Shifted"]["fps"] is None
 
     # Shifted by 21 px: IoU = 19*40 / (3200 - 760) = 760/2440 = 0.311 > 0.30: still 7 thresholds, AUC = 1/3;
     # but distance 21 > 20: precision@20 = 0 (precision@21 = 1).
-    assert s["Shifted21"]["auc"] == pytest.approx(7 / thresholds)
-    assert s["Shifted21"]["ao"] == pytest.approx(760 / 2440)
+    assert s["Shifted21"]["auc"] == pytest.approx(7 / thresholds, abs=F64_SUM_REL)
+    assert s["Shifted21"]["ao"] == pytest.approx(760 / 2440, abs=F64_SUM_REL)
     assert s["Shifted21"]["precision"] == 0.0 and s["Shifted21"]["precision_curve"][21] == 1.0
 
     md = (results / "summary.md").read_text()
@@ -377,7 +377,7 @@ def test_compare_missing_sequence_and_bad_time_file(tmp_path: Path) -> None:
     assert r.exit_code == 0, r.output
     s = json.loads((tmp_path / "R" / "summary.json").read_text())["trackers"]["T"]
     assert s["n_sequences"] == 1 and s["missing"] == ["s2"] and s["fps"] is None
-    assert s["auc"] == pytest.approx(20 / 21)
+    assert s["auc"] == pytest.approx(20 / 21, abs=F64_SUM_REL)
     assert "T: no result for 1 sequence(s): s2" in (tmp_path / "R" / "summary.md").read_text()
 
 
@@ -713,7 +713,7 @@ def test_lost_vs_absent_in_the_report_by_hand(tmp_path: Path) -> None:
     from ettrack.common.params import StatusParams
 
     assert params == StatusParams().to_dict()  # the defaults, whatever else they hold
-    assert got == pytest.approx(want)
+    assert got == pytest.approx(want, abs=F64_FEW_ULPS)  # counts, and ratios of two counts
     per_seq = {s["name"]: s for s in json.loads((results / "per_sequence.json").read_text())["ettrack"]}
     assert per_seq["leave_02000"]["lost_vs_absent"]["tp"] == 10 and per_seq["leave_02000"]["lost_vs_absent"]["fp"] == 0
     assert per_seq["occlude_02000"]["lost_vs_absent"]["fp"] == 4
