@@ -5,7 +5,10 @@ Writes ``COUNT`` generated absence clips of each kind (seeds FIRST..FIRST+COUNT-
 tracker on the export given, records on every update the search graph's
 maps for the crop the tracker actually took, and scores each of
 ``ettrack.runtime.redetect.MEASURES`` as an absence detector (AUROC: a low
-value means absent; frame 0 left out). Prints a markdown table and writes
+value means absent; frame 0 left out), also with "present" narrowed to the
+frames where the tracker is on the target (IoU > 0.3), and as a detector of
+"on target" against everything else (absent, or present with the tracker off
+it). Prints a markdown table and writes
 ``OUT/measures.json`` (per clip and frame) for threshold choices without
 tracking again (``--measures``). docs/redetect.md has the figures.
 """
@@ -20,9 +23,13 @@ from pathlib import Path
 
 import numpy as np
 
+from ettrack.common.geometry import iou
 from ettrack.common.util import write_atomic
 from ettrack.runtime import redetect as rd
 from ettrack.runtime import track_math as tm
+
+#: IoU above which the tracker counts as on the target (docs/live.md's "lost while on target" uses the same).
+ON_TARGET = 0.3
 
 
 class Recording:
@@ -72,6 +79,7 @@ def track(out: Path, onnx: Path, count: int, first_seed: int, frames: int, threa
     result = {}
     for seq in load_dataset(out, "lasot"):
         values: dict[str, list[float]] = {m: [float("nan")] for m in rd.MEASURES}
+        boxes = [list(seq.init_box)]
         for i, frame in enumerate(read_image_files(seq.frames)):
             if i == 0:
                 tracker.init(frame, seq.init_box)
@@ -89,7 +97,9 @@ def track(out: Path, onnx: Path, count: int, first_seed: int, frames: int, threa
                 raise RuntimeError(f"{seq.name} frame {i}: recomputed score {m['score'][0]} != {r.score}")
             for k in rd.MEASURES:
                 values[k].append(float(m[k][0]))
-        result[seq.name] = {"absent": (~seq.visible).tolist(), **values}
+            boxes.append(list(r.box))
+        ious = np.nan_to_num(iou(np.asarray(boxes), np.asarray(seq.ground_truth, float)))
+        result[seq.name] = {"absent": (~seq.visible).tolist(), "iou": ious.tolist(), **values}
         print(f"{seq.name}: {int((~seq.visible).sum())} absent frames", flush=True)
     write_atomic(out / "measures.json", json.dumps(result))
     return result
@@ -114,12 +124,16 @@ def main() -> None:
     absent = np.concatenate([np.asarray(c["absent"][1:], bool) for c in clips.values()])
     print(f"\n{len(clips)} clips, {len(absent)} updates, {int(absent.sum())} absent; "
           f"CPU: {platform.processor() or platform.machine()}, {os.cpu_count()} cores")
-    print("\n| measure | AUROC | present 5/50/95 % | absent 5/50/95 % |\n|---|---|---|---|")
+    on = np.concatenate([np.asarray(c["iou"][1:], float) > ON_TARGET for c in clips.values()]) & ~absent
+    print(f"{int(on.sum())} present frames with the tracker on the target (IoU > {ON_TARGET})")
+    print("\n| measure | AUROC | AUROC on target vs absent | AUROC on target vs the rest | present 5/50/95 % | "
+          "absent 5/50/95 % |\n|---|---|---|---|---|---|")
     for k in rd.MEASURES:
         v = np.concatenate([np.asarray(c[k][1:], float) for c in clips.values()])
         pr, ab = v[~absent], v[absent]
         q = lambda a: "/".join(f"{x:.3g}" for x in np.nanpercentile(a, [5, 50, 95]))  # noqa: E731
-        print(f"| {k} | {auroc(pr, ab):.3f} | {q(pr)} | {q(ab)} |")
+        print(f"| {k} | {auroc(pr, ab):.3f} | {auroc(v[on], ab):.3f} | {auroc(v[on], v[~on]):.3f} | {q(pr)} | "
+              f"{q(ab)} |")
 
 
 if __name__ == "__main__":
