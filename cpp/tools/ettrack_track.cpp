@@ -310,12 +310,12 @@ int main(int argc, char** argv) {
             std::fprintf(stderr, "%s: timing per update, median ms: crops %.2f, network %.2f, decoding %.2f (%zu updates)\n",
                          kProg, percentile(pre_ms, 0.5), percentile(net_ms, 0.5), percentile(post_ms, 0.5),
                          pre_ms.size());
-    } catch (const Error& e) {
-        std::cerr << kProg << ": error: " << e.what() << "\n";
-        if (source) source->close();
-        return 2;
-    } catch (const std::exception& e) {  // a failure of OpenVINO or OpenCV mid-run: still one line
-        std::cerr << kProg << ": error: " << e.what() << "\n";
+    } catch (const std::exception& e) {  // ettrack::Error, or a failure of OpenVINO or OpenCV: still one line
+        std::string msg = e.what();
+        msg.erase(std::remove(msg.begin(), msg.end(), '\n'), msg.end());
+        if (!written.empty())  // outputs were opened: say what they hold
+            msg += "; the results so far (" + std::to_string(frames_done) + " frames) are written";
+        std::cerr << kProg << ": error: " << msg << "\n";
         if (source) source->close();
         return 2;
     }
