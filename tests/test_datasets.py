@@ -22,7 +22,15 @@ from ettrack.eval.datasets import (
 from ettrack.runtime.boxes import read_ground_truth
 
 from . import conftest
-from .bounds import DECIMALS_6_ABS, DECIMALS_8_ABS, F64_CHAIN, VOT_BAG_AREA_REL, VOT_RECT_CENTRE_ABS, VOT_RECT_SIDE_ABS
+from .bounds import (
+    DECIMALS_6_ABS,
+    DECIMALS_8_ABS,
+    F64_CHAIN,
+    F64_FEW_ULPS,
+    VOT_BAG_AREA_REL,
+    VOT_RECT_CENTRE_ABS,
+    VOT_RECT_SIDE_ABS,
+)
 
 SHARED_DATA = conftest.SHARED / "data"
 
@@ -99,7 +107,7 @@ def test_polygon_axis_aligned_rectangle_by_hand() -> None:
     # A1 = |p1p2| * |p2p3| = 30 * 40 = 1200 = A2 -> s = 1; w = 30 + 1 = 31, h = 40 + 1 = 41
     poly = [10, 20, 40, 20, 40, 60, 10, 60]
     # pysot: x = cx - (w - 1) / 2 = 25 - 15 = 10, y = 40 - 20 = 20
-    np.testing.assert_allclose(polygon_to_box(poly), [10, 20, 31, 41])
+    np.testing.assert_allclose(polygon_to_box(poly), [10, 20, 31, 41], rtol=F64_CHAIN)
 
 
 def test_polygon_rotated_square_by_hand() -> None:
@@ -114,7 +122,7 @@ def test_polygon_rotated_square_by_hand() -> None:
 
 def test_read_ground_truth_polygons(tmp_path: Path) -> None:
     f = write(tmp_path / "groundtruth.txt", "10,20,40,20,40,60,10,60\n1,2,3,4\n")
-    np.testing.assert_allclose(read_ground_truth(f), [[10, 20, 31, 41], [1, 2, 3, 4]])
+    np.testing.assert_allclose(read_ground_truth(f), [[10, 20, 31, 41], [1, 2, 3, 4]], rtol=F64_CHAIN)
     with pytest.raises(ValueError):
         polygon_to_box([1, 2, 3, 4])
 
@@ -511,7 +519,7 @@ def test_real_vot_bag(tmp_path: Path) -> None:
     seq = only(load_dataset(tmp_path / "vot", "vot"), "bag")
     gt = seq.ground_truth
     assert gt.shape == (196, 4)
-    np.testing.assert_allclose(gt, polygon_to_box(polygons))
+    np.testing.assert_allclose(gt, polygon_to_box(polygons), rtol=F64_FEW_ULPS)  # the same function
 
     # How the two shipped files relate: groundtruth_rect.txt is the polygon's min/max enclosing
     # rectangle, rounded to 2 decimals ...
