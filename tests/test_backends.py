@@ -26,25 +26,19 @@ from click.testing import CliRunner
 
 from ettrack.common import cpu
 from ettrack.common.errors import InputError
-from ettrack.common.parity import FP32_BOUND
 from ettrack.runtime import verification
 from ettrack.runtime.manifest import load_manifest
 from ettrack.runtime.session import OPENVINO_EXTRA, GraphPair, SessionConfig, load_backend
 from ettrack.runtime.verification import BackendMismatchError, cache_dir, cache_key, cache_path, verification_crops
 
+from .bounds import BF16_MAX_ABS, FP32_BOUND, FP32_IOU_MIN, UNREACHABLE_BOUND
 from .conftest import export_copy, snapshot, unchanged
 
 HAS_OPENVINO = importlib.util.find_spec("openvino") is not None
 needs_openvino = pytest.mark.skipif(not HAS_OPENVINO, reason=f"openvino not installed ({OPENVINO_EXTRA})")
-BOUND = FP32_BOUND  # the export's bound (manifest parity.tolerance), derived in ettrack.common.parity
 AMD_CPUINFO = ("processor\t: 0\nvendor_id\t: AuthenticAMD\nmodel name\t: AMD EPYC 7B13 64-Core Processor\n"
                "flags\t\t: fpu sse sse2 avx avx2 fma avx512f avx512dq avx512_vnni\n\n")
 BIN = Path(sys.executable).parent
-
-
-def link_copy(src: Path, dst: Path) -> Path:
-    """A private copy of an export (graphs hard-linked, manifest copied): conftest's :func:`export_copy`."""
-    return export_copy(src, dst)
 
 
 def manifest_raw(folder: Path) -> dict:
@@ -52,7 +46,7 @@ def manifest_raw(folder: Path) -> dict:
 
 
 def set_tolerance(folder: Path, tolerance: float) -> None:
-    """An export whose bound is ``tolerance``: OpenVINO fp32's real ~1e-5 differences are then over it."""
+    """An export whose bound is ``tolerance`` (UNREACHABLE_BOUND: OpenVINO fp32's real ~1e-5 differences are over it)."""
     raw = manifest_raw(folder)
     raw["parity"]["tolerance"] = tolerance
     (folder / "manifest.json").write_text(json.dumps(raw, indent=2))
@@ -219,7 +213,7 @@ def test_first_use_is_checked_once_and_cached_never_in_the_export(demo_export, c
     assert result.startswith("openvino/fp32: max abs") and "passed" in result
     (entry,) = records(cache)
     manifest = load_manifest(demo_export)
-    assert entry["passed"] is True and entry["bound"] == BOUND and entry["max_abs"] <= BOUND
+    assert entry["passed"] is True and entry["bound"] == FP32_BOUND and entry["max_abs"] <= FP32_BOUND
     assert {(c["batch"], c["search_size"]) for c in entry["cases"]} == {(1, 256), (1, 288), (3, 256), (3, 288)}
     assert entry["units"].startswith("template features, cls logits, reg / 16") and "tracking" not in entry
     assert entry["export_id"] == manifest.export_id and entry["cpu"] == cpu.cpu_model()
@@ -236,13 +230,13 @@ def test_first_use_is_checked_once_and_cached_never_in_the_export(demo_export, c
     b = load_backend(demo_export, "openvino", threads=1, verify=False)
     env, graphs = verification.environment("openvino", b), {"template": manifest.template.sha256,
                                                              "search": manifest.search.sha256}
-    assert verification.is_current(entry, env, graphs, BOUND)
+    assert verification.is_current(entry, env, graphs, FP32_BOUND)
     assert not verification.is_current({**entry, "versions": {**entry["versions"], "openvino": "2025.0.0"}},
-                                       env, graphs, BOUND)
-    assert not verification.is_current(entry, env, graphs, 1e-9)
-    assert not verification.is_current(entry, env, {**graphs, "search": "0" * 64}, BOUND)
+                                       env, graphs, FP32_BOUND)
+    assert not verification.is_current(entry, env, graphs, UNREACHABLE_BOUND)  # another bound
+    assert not verification.is_current(entry, env, {**graphs, "search": "0" * 64}, FP32_BOUND)
     monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", "AVX2")  # a capped oneDNN is another key (read by the next process)
-    assert not verification.is_current(entry, verification.environment("openvino", b), graphs, BOUND)
+    assert not verification.is_current(entry, verification.environment("openvino", b), graphs, FP32_BOUND)
 
 
 @needs_openvino
@@ -296,19 +290,18 @@ def test_bf16_differences_are_reported_not_held(seeded):
         pytest.skip(f"no native bf16 on this CPU ({cpu.features_summary()})")
     (entry,) = [r for r in records(seeded) if r["precision"] == "bf16"]
     assert entry["bound"] is None and entry["passed"] is None
-    # bf16 keeps 8 bits of mantissa (relative 2^-8 = 3.9e-3 per rounding): its differences show, far over the fp32
-    # bound (not fp32 under another label), and stay well under the O(1)-O(10) values (0.5 absolute)
-    assert BOUND < entry["max_abs"] < 0.5
+    # bf16's differences show, far over the fp32 bound (not fp32 under another label), and stay well under the values
+    assert FP32_BOUND < entry["max_abs"] < BF16_MAX_ABS
     print("openvino/bf16:", json.dumps({k: entry[k] for k in ("max_abs", "cases")}))
 
 
 @needs_openvino
 def test_fp32_outside_the_bound_fails_once_per_key(own_copy, checks):
-    set_tolerance(own_copy, 1e-9)
+    set_tolerance(own_copy, UNREACHABLE_BOUND)
     with pytest.raises(BackendMismatchError) as e:
         load_backend(own_copy, "openvino", threads=1, notify=lambda _m: None)
     msg = str(e.value)
-    assert "differs from onnxruntime fp32" in msg and "> 1e-09" in msg and "\n" not in msg and e.value.exit_code == 2
+    assert "differs from onnxruntime fp32" in msg and f"> {UNREACHABLE_BOUND:g}" in msg and "\n" not in msg and e.value.exit_code == 2
     with pytest.raises(BackendMismatchError):  # the failed record is this key's answer: not measured again
         load_backend(own_copy, "openvino", threads=1, notify=lambda _m: None)
     assert checks == ["openvino/fp32"]
@@ -481,8 +474,8 @@ def test_bench_every_backend_interleaved(demo_export, bundled_clip, tmp_path, se
         assert row["parity"]["against"] == "onnx-fp32 (1 thr)" and row["track"]["fps"] > 0
         assert f"{row['variant']} / onnx-fp32 track FPS (best threads each)" in data["ratios"]
     ov = data["rows"][1]
-    assert ov["parity"]["cls_max_abs"] <= BOUND and ov["parity"]["reg_max_abs"] <= BOUND * 16
-    assert ov["parity"]["iou_min"] >= 0.99
+    assert ov["parity"]["max_abs"] <= FP32_BOUND, ov["parity"]  # the network's units: reg / 16
+    assert ov["parity"]["iou_min"] >= FP32_IOU_MIN
     m = data["machine"]
     assert m["cpu"] == cpu.cpu_model() and isinstance(m["instruction_sets"], list) and m["versions"]["openvino"]
     assert m["cpu_summary"] in r.output and "| openvino-fp32 | 1 |" in r.output
@@ -530,7 +523,7 @@ def test_export_verify_backend_records_in_the_manifest(own_copy, cache, checks):
     assert lines[0].startswith("openvino/fp32: max abs") and "passed" in lines[0] and "tracker IoU" in lines[0]
     assert lines[2] == "openvino/int8: not checked: the export has no int8 variant (--int8 adds it)"
     recorded = manifest_raw(own_copy)["backends"]
-    assert recorded["openvino/fp32"]["passed"] is True and recorded["openvino/fp32"]["tracking"]["min_iou"] >= 0.99
+    assert recorded["openvino/fp32"]["passed"] is True and recorded["openvino/fp32"]["tracking"]["min_iou"] >= FP32_IOU_MIN
     assert ("openvino/bf16" in recorded) == bool(cpu.has_native_bf16())
     load_manifest(own_copy)  # every check of the manifest still holds
     done = len(checks)

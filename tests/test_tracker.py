@@ -14,8 +14,8 @@ from ettrack.common.errors import BoxError, InputError
 from ettrack.runtime.sources import to_bgr
 from ettrack.runtime.tracker import MultiTracker, Tracker, prepare_frame
 
-IOU_TOL = 0.99  # per frame, against the reference tracker's boxes
-MULTI_TOL_PX = 1e-3  # batched vs single-target boxes
+from .bounds import MULTI_BOX_PX, REF_TRACK_IOU_MIN
+from .conftest import export_copy
 
 
 def iou(a, b) -> float:
@@ -49,7 +49,7 @@ def test_tracker_matches_reference(ref_export, dev_orbit, ref_tracks, color):
     assert tracker.search_size == ref_tracks["instance_size"]
     assert len(boxes) == len(ref_tracks["boxes"]) == 50
     ious = [iou(a, b) for a, b in zip(boxes, ref_tracks["boxes"], strict=True)]
-    assert min(ious) >= IOU_TOL, (int(np.argmin(ious)), min(ious))
+    assert min(ious) >= REF_TRACK_IOU_MIN, (int(np.argmin(ious)), min(ious))
 
 
 def test_scores_are_probabilities(demo_export, bundled_clip):
@@ -105,7 +105,7 @@ def test_multitracker_agrees_with_single_trackers(demo_export, bundled_clip):
     got = np.array(got)  # (frames, K, 4)
     for k, box in enumerate(boxes):
         single = np.array(run(Tracker.from_export(demo_export), frames, box))
-        assert np.abs(got[:, k] - single).max() <= MULTI_TOL_PX, k
+        assert np.abs(got[:, k] - single).max() <= MULTI_BOX_PX, k
 
 
 def moving_square_frames(n, size=(240, 320), start=(100, 100), step=(12, 0), side=30, gray=False):
@@ -255,12 +255,10 @@ def test_state_and_set_state(demo_export, bundled_clip):
 def test_manifest_of_an_0_1_export_reads_the_authors_size_names(demo_export, tmp_path):
     """0.1 exports stored exemplar_size / instance_size / small_instance_size; 0.2 reads them as the new names."""
     import json
-    import shutil
 
     from ettrack.runtime.manifest import MANIFEST_NAME, load_manifest
 
-    old = tmp_path / "old"
-    shutil.copytree(demo_export, old)
+    old = export_copy(demo_export, tmp_path / "old")
     raw = json.loads((old / MANIFEST_NAME).read_text())
     t = raw["tracker"]
     t["exemplar_size"], t["instance_size"], t["small_instance_size"] = (
