@@ -126,8 +126,9 @@ SIGMOID_20_TAIL = 1e-8
 #: A sum or a mean of N <= 4096 float64 values of one sign (per-frame IoUs and success indicators, the thresholds of a
 #: success curve, per-frame seconds) computed by the code under test and again by the test, possibly in another order
 #: or grouping (per sequence then over sequences; numpy's pairwise sum, whose blocking follows the SIMD width, AVX2 or
-#: AVX-512, against Python's left-to-right sum): each of the N - 1 additions rounds by <= eps/2 of its partial sum, so
-#: the two differ by <= (N - 1) * eps/2 * 2 of the total: 4096 * 2.2e-16 = 9.1e-13; 1e-12. Relative for sums of any
+#: AVX-512, against Python's left-to-right sum): each of the N - 1 additions rounds by <= eps/2 of its partial sum
+#: (<= the total), so each result is within (N - 1) * eps/2 of the total and the two within (N - 1) * eps:
+#: 4096 * 2.2e-16 = 9.1e-13; 1e-12. Relative for sums of any
 #: scale (seconds -> FPS); absolute for means of values in [0, 1] (AUC, precision, AO), where the value is <= 1.
 #: Sized for the evaluations' largest reductions (OTB-100's longest sequence has 3872 frames), not for the few dozen
 #: frames of the tests' datasets, so that the bound does not change with a fixture's size.
