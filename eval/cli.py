@@ -16,7 +16,9 @@ for every tracker with results there (those tracked now, earlier runs', the
 peers') and the ``--compare`` folders.
 Where the dataset marks absent frames (LaSOT full_occlusion/out_of_view,
 GOT-10k absence, the generated absence clips), the report adds how well the
-``lost`` status predicts them (``--lost-below/--track-above/--status-frames``).
+``lost`` status predicts them (``--lost-below/--track-above/--status-frames``)
+and, per absence stretch, how the tracker re-acquires the target
+(:mod:`.reacquire`; ``--redetect`` searches the frame for a lost target).
 ``--ray`` tracks each sequence as a Ray task (:mod:`.ray_runner`): the same
 result files and report as a local run, plus per-node counts in summary.json
 (kept across resumed runs: merged per sequence).
@@ -44,6 +46,8 @@ from ettrack.common.params import StatusParams
 from ettrack.runtime.cli_options import (
     backend_options,
     progress_option,
+    redetect_options,
+    status_given,
     status_options,
     status_params,
     verify_option,
@@ -56,6 +60,7 @@ from .datasets import FORMATS, load_dataset
 from .evaluate import EttrackFactory, PeerFactory, ResultLayout, run_sequences
 from .metrics import default_mode, evaluate_sequence, lost_vs_absent
 from .peers import parse_peer
+from .reacquire import ReacquireCounts, reacquire_counts
 from .report import TrackerScores, write_report
 
 EXIT_PARTIAL = 3
@@ -74,13 +79,17 @@ def score_tracker(name: str, layout: ResultLayout, sequences, mode: str,
                   ) -> tuple[TrackerScores, list[tuple[str, str]]]:
     """Evaluate one tracker's stored results; sequences with unusable results are returned as failures.
 
-    Where a sequence marks absent frames and the results hold its scores, the
-    ``lost`` status (``status``: thresholds, default ``StatusParams()``) is
-    derived from the scores and counted against the absent frames.
+    Where a sequence marks absent frames, the ``lost`` status is counted
+    against them and the re-acquisition figures (:mod:`.reacquire`) are
+    pooled: the statuses the tracker stored (re-detection, another status
+    quantity: they steered the tracking) where there are, else derived from
+    the stored scores (``status``: thresholds, default ``StatusParams()``;
+    only a ``"score"`` quantity can be derived from them).
     """
     status = status or StatusParams()
     scores, missing, failures = [], [], []
     lost, no_labels, no_scores = {}, 0, 0
+    reacquire: ReacquireCounts | None = None
     frames = seconds = 0.0
     for seq in sequences:
         try:
@@ -93,20 +102,32 @@ def score_tracker(name: str, layout: ResultLayout, sequences, mode: str,
             failures.append((f"{name}/{seq.name}", f"result has {len(pred)} boxes, the sequence {len(seq.frames)} frames"))
             continue
         size = _image_size(seq) if mode == "got10k" else None
-        scores.append(evaluate_sequence(pred, seq.ground_truth, mode, visible=seq.visible, image_size=size, name=seq.name))
+        seq_scores = evaluate_sequence(pred, seq.ground_truth, mode, visible=seq.visible, image_size=size,
+                                       name=seq.name)
+        scores.append(seq_scores)
         if times is not None and len(times) == len(pred):
             frames += len(times)
             seconds += float(np.sum(times))
         visible = seq.visible
-        track_scores = layout.read_scores(seq.name) if visible is not None else None
         if visible is None:
             no_labels += 1
-        elif track_scores is None or len(track_scores) != len(pred):
+            continue
+        stored = layout.read_statuses(seq.name)
+        statuses, reacquired = stored if stored is not None and len(stored[0]) == len(pred) else (None, None)
+        if statuses is None and status.quantity == "score":
+            track_scores = layout.read_scores(seq.name)
+            if track_scores is not None and len(track_scores) == len(pred):
+                statuses = status_sequence(track_scores, status)
+        if statuses is None:
             no_scores += 1
-        else:
-            lost[seq.name] = lost_vs_absent(status_sequence(track_scores, status), ~visible)[2]
+            continue
+        lost[seq.name] = lost_vs_absent(statuses, ~visible)[2]
+        wh = _image_size(seq)
+        if wh is not None:
+            counts = reacquire_counts(pred, seq_scores.ious, seq.ground_truth, ~visible, statuses, reacquired, wh)
+            reacquire = counts if reacquire is None else reacquire + counts
     fps = frames / seconds if seconds > 0 else None
-    return TrackerScores(name, scores, fps, missing, lost, status, no_labels, no_scores), failures
+    return TrackerScores(name, scores, fps, missing, lost, status, no_labels, no_scores, reacquire), failures
 
 
 def _parse_compare(values: tuple[str, ...], style: str) -> dict[str, ResultLayout]:
@@ -143,11 +164,12 @@ def _parse_compare(values: tuple[str, ...], style: str) -> dict[str, ResultLayou
                    "else the cluster started here, else a local Ray for this run). Needs pip install 'ettrack[ray]'.")
 @progress_option
 @status_options
+@redetect_options
 @verify_option
 @version_option("ettrack-eval")
 def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, threads, backend, precision, force,
          results_only, compare, peers, ray_address, no_progress, lost_below, track_above, status_frames,
-         no_verify) -> None:
+         status_quantity, redetect, redetect_budget, no_verify) -> None:
     """Run ettrack over a benchmark dataset and report success/precision (or AO/SR) with plots."""
     fmt = fmt.lower()
     runner = None
@@ -156,10 +178,14 @@ def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, thre
             raise InputError("--workers counts local processes; with --ray the cluster's CPUs set how many "
                              "sequences run at once (each task takes --threads CPUs)")
         style = "got10k" if fmt == "got10k" else "pysot"
-        try:
-            status = status_params(lost_below, track_above, status_frames)
-        except ValueError as e:
-            raise InputError(str(e)) from None
+        status = status_params(lost_below, track_above, status_frames, status_quantity)
+        given = status_given()  # none given: our tracker runs on the export's recorded thresholds
+        if redetect and (onnx_dir is None or results_only):
+            raise InputError("--redetect is an option of tracking with our tracker: give --onnx OUTDIR, without "
+                             "--results-only (the report reads the statuses stored with the results)")
+        if ray_address is not None and (redetect or status.quantity != "score"):
+            raise InputError("--redetect and --status-quantity other than score do not run with --ray yet (the "
+                             "Ray runner stores no statuses); run them locally")
         others = _parse_compare(compare, style)
         peer_specs = [parse_peer(v) for v in peers]
         if len({p.kind for p in peer_specs}) != len(peer_specs):
@@ -200,7 +226,9 @@ def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, thre
                 load_backend(onnx_dir, backend, precision, threads=threads, verify=not no_verify,
                              notify=lambda m: click.echo(f"ettrack-eval: {m}", err=True))
                 factory = EttrackFactory(str(onnx_dir), threads, precision, backend,
-                                         verify=runner is not None and not no_verify)
+                                         verify=runner is not None and not no_verify,
+                                         status=status if given else None,
+                                         redetect_budget=redetect_budget if redetect else None)
                 failures += track_all(factory, name, load.sequences, ours, workers, force, mode, not no_progress,
                                       runner, locally_tracked)
             for spec in [] if results_only else peer_specs:

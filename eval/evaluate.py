@@ -12,6 +12,10 @@ Beside them, ``<seq>_score.txt``: the tracker's score per frame (``nan`` on
 frame 0, the init frame), from which the report derives the lost-target
 status of every frame and scores it against absence labels. The toolkits
 ignore the file; results without it (another tool's) are evaluated as before.
+With re-detection (or a status quantity other than the score) the status
+steers the tracking and cannot be rebuilt from the scores, so
+``<seq>_status.txt`` stores it: one ``status,reacquired`` line per frame
+(``tracking,0``; :meth:`ResultLayout.read_statuses`).
 
 A sequence's result files are written to temporary names and renamed when the
 sequence is complete (:func:`ettrack.common.util.write_atomic`), so an
@@ -38,8 +42,10 @@ import cv2
 import numpy as np
 
 from ettrack.common.errors import EttrackError, InputError
+from ettrack.common.params import RedetectParams, StatusParams
 from ettrack.common.util import write_atomic
-from ettrack.runtime.loop import read_image_files, track_clip
+from ettrack.runtime.loop import gather, read_image_files, track_sequence
+from ettrack.runtime.status import STATUSES
 
 from .peers import PeerSpec, PeerTracker
 
@@ -67,6 +73,11 @@ class ResultLayout:
             return self.root / self.tracker / seq / f"{seq}_score.txt"
         return self.root / self.tracker / f"{seq}_score.txt"
 
+    def status_path(self, seq: str) -> Path:
+        if self.style == "got10k":
+            return self.root / self.tracker / seq / f"{seq}_status.txt"
+        return self.root / self.tracker / f"{seq}_status.txt"
+
     def is_done(self, seq: str, n_frames: int) -> bool:
         """Complete, readable result file: one box per frame (a damaged one is re-tracked)."""
         if not self.boxes_path(seq).is_file():
@@ -77,16 +88,25 @@ class ResultLayout:
             return False
         return len(boxes) == n_frames
 
-    def write(self, seq: str, boxes: np.ndarray, times: np.ndarray, scores: np.ndarray | None = None) -> None:
+    def write(self, seq: str, boxes: np.ndarray, times: np.ndarray, scores: np.ndarray | None = None,
+              statuses: list[str] | None = None, reacquired: np.ndarray | None = None) -> None:
         """Write the files atomically (temporary name, then rename), the boxes last: they mark the sequence done.
 
         A temporary file of this sequence left by a killed run (``.<file>.*tmp``: the kill came between write and
-        rename, where nothing could remove it) is removed first: one writer tracks a sequence at a time."""
+        rename, where nothing could remove it) is removed first: one writer tracks a sequence at a time.
+        ``statuses`` (with ``reacquired``, per frame) go to the status file; without them an earlier run's status
+        file is removed, so the report never reads statuses of other boxes."""
         bp, tp = self.boxes_path(seq), self.times_path(seq)
         bp.parent.mkdir(parents=True, exist_ok=True)
         files = [(tp, "".join(f"{t:.6f}\n" for t in times))]
         if scores is not None:
             files.append((self.scores_path(seq), "".join(f"{float(v):.6f}\n" for v in scores)))
+        if statuses is not None:
+            flags = np.zeros(len(statuses), bool) if reacquired is None else np.asarray(reacquired, bool)
+            files.append((self.status_path(seq), "".join(f"{st},{int(r)}\n" for st, r in zip(statuses, flags,
+                                                                                            strict=True))))
+        else:
+            self.status_path(seq).unlink(missing_ok=True)
         files.append((bp, "".join(",".join(f"{v:.4f}" for v in b) + "\n" for b in boxes)))
         for path, _ in files:
             for stale in path.parent.glob(f".{glob.escape(path.name)}.*tmp"):
@@ -111,6 +131,23 @@ class ResultLayout:
                 times = None
         return boxes, times
 
+    def read_statuses(self, seq: str) -> tuple[list[str], np.ndarray] | None:
+        """Stored per-frame statuses and re-acquisition flags (T,), or ``None`` without a readable status file."""
+        path = self.status_path(seq)
+        if not path.is_file():
+            return None
+        statuses, flags = [], []
+        try:
+            for line in path.read_text().splitlines():
+                st, _, flag = line.strip().partition(",")
+                if st not in STATUSES or flag not in ("0", "1"):
+                    return None
+                statuses.append(st)
+                flags.append(flag == "1")
+        except (OSError, UnicodeDecodeError):
+            return None
+        return statuses, np.asarray(flags, dtype=bool)
+
     def read_scores(self, seq: str) -> np.ndarray | None:
         """Per-frame scores (T,), NaN on frame 0, or ``None`` without a readable score file (another tool's results)."""
         path = self.scores_path(seq)
@@ -132,6 +169,8 @@ class SequenceRun:
     error: str | None = None
     skipped: bool = False
     scores: np.ndarray | None = None
+    statuses: list[str] | None = None  # stored only where they cannot be rebuilt from the scores (module docstring)
+    reacquired: np.ndarray | None = None  # (T,) bool: the frames a lost target was re-acquired (re-detection)
 
 
 @dataclass(frozen=True)
@@ -141,6 +180,9 @@ class EttrackFactory:
     ``backend`` / ``precision`` as :func:`ettrack.runtime.session.load_backend`
     takes them; ``verify=False`` where the caller has checked that combination
     already (``ettrack-eval`` does, once, before its workers start).
+    ``status``: the lost-target thresholds (None: the export's recorded ones);
+    ``redetect_budget``: re-detection on with that budget (None: off, the
+    authors' tracker).
     """
 
     onnx_dir: str
@@ -148,13 +190,16 @@ class EttrackFactory:
     precision: str = "fp32"
     backend: str = "onnxruntime"
     verify: bool = True
+    status: StatusParams | None = None
+    redetect_budget: int | None = None
 
     def __call__(self):
         from ettrack.runtime.session import load_backend
         from ettrack.runtime.tracker import Tracker
 
-        return Tracker(backend=load_backend(self.onnx_dir, self.backend, self.precision, threads=self.threads,
-                                            verify=self.verify))
+        backend = load_backend(self.onnx_dir, self.backend, self.precision, threads=self.threads, verify=self.verify)
+        redetect = RedetectParams(self.redetect_budget) if self.redetect_budget is not None else None
+        return Tracker(backend, status=self.status, redetect=redetect)
 
 
 @dataclass(frozen=True)
@@ -185,12 +230,33 @@ def track_one(tracker: Callable[[], object], name: str, frames: Sequence[str], i
     else (a bug, a dying process) propagates, for the runner (Ray retries it).
     """
     try:
-        clip = track_clip(tracker(), read_image_files(list(frames)), [tuple(float(v) for v in init_box)])
-        return SequenceRun(name, clip.first_target, clip.seconds, scores=clip.scores[:, 0])
+        t = tracker()
+        reacquired: list[bool] = []
+
+        def records():
+            for rec in track_sequence(t, read_image_files(list(frames)), [tuple(float(v) for v in init_box)]):
+                last = getattr(t, "last_result", None) if rec.index else None  # this frame's (generator waits)
+                reacquired.append(bool(getattr(last, "reacquired", False)))
+                yield rec
+
+        clip = gather(records(), 1)
+        run = SequenceRun(name, clip.first_target, clip.seconds, scores=clip.scores[:, 0])
+        if stores_statuses(t):
+            run.statuses = [st[0] for st in clip.statuses]
+            run.reacquired = np.asarray(reacquired, dtype=bool)
+        return run
     except EttrackError as e:
         return SequenceRun(name, error=str(e))
     except (cv2.error, ValueError, OSError) as e:
         return SequenceRun(name, error=f"{type(e).__name__}: {e}")
+
+
+def stores_statuses(tracker: object) -> bool:
+    """Whether ``tracker``'s statuses must be stored: re-detection on, or a status quantity other than the score
+    (either way they cannot be rebuilt from the stored scores; module docstring)."""
+    status = getattr(tracker, "status_params", None)
+    return getattr(tracker, "redetect_params", None) is not None or (
+        status is not None and status.quantity != "score")
 
 
 def split_done(sequences: list, layout: ResultLayout, force: bool = False) -> tuple[list[SequenceRun], list]:
@@ -213,7 +279,7 @@ def _run_one(job: tuple[str, list[str], tuple[float, ...], ResultLayout]) -> Seq
     run = track_one(lambda: _WORKER["tracker"], name, frames, init_box)
     if run.error is None:
         try:
-            layout.write(name, run.boxes, run.times, run.scores)
+            layout.write(name, run.boxes, run.times, run.scores, run.statuses, run.reacquired)
         except OSError as e:  # a results folder that cannot be written fails the sequence, as before
             return SequenceRun(name, error=f"cannot write {e.filename or layout.boxes_path(name)}: {e.strerror or e}")
     return run

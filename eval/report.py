@@ -3,7 +3,8 @@
 Where the dataset marks frames where the target is absent and the results
 carry per-frame scores, the report also says how well the ``lost`` status
 predicts absence (precision and recall of ``lost``, frames pooled over the
-sequences; :func:`~.metrics.lost_vs_absent`).
+sequences; :func:`~.metrics.lost_vs_absent`) and how the target is
+re-acquired after each absence (:mod:`.reacquire`, pooled over the sequences).
 
 Plots need matplotlib (``pip install 'ettrack[plot]'``); without it the tables
 are still written and the report says the plots were skipped.
@@ -29,6 +30,7 @@ from .metrics import (
     SequenceScores,
     aggregate,
 )
+from .reacquire import ReacquireCounts
 
 
 @dataclass
@@ -44,6 +46,7 @@ class TrackerScores:
     status_params: StatusParams | None = None
     lost_no_labels: int = 0  # evaluated sequences without absence labels
     lost_no_scores: int = 0  # ... with labels but no usable score file (another tool's results)
+    reacquire: ReacquireCounts | None = None  # pooled over the sequences counted in ``lost``
 
     @property
     def lost_pooled(self) -> LostCounts:
@@ -67,7 +70,42 @@ class TrackerScores:
         lost = self.lost_summary()
         if lost is not None:
             out["lost_vs_absent"] = lost
+        if self.reacquire is not None:
+            out["reacquire"] = reacquire_summary(self.reacquire)
         return out
+
+
+def reacquire_summary(c: ReacquireCounts) -> dict:
+    """The pooled re-acquisition figures as plain JSON (inf as the string ``"inf"``, NaN as ``None``)."""
+    def num(v: float) -> float | str | None:
+        return None if math.isnan(v) else ("inf" if math.isinf(v) else v)
+
+    return {"median_frames": num(c.median_frames), "stretches": len(c.reacquire_frames), "never": c.never,
+            "frames": [num(f) for f in c.reacquire_frames], "reacquisitions": c.reacquisitions,
+            "false_reacquisitions": c.false_reacquisitions, "losses": c.losses,
+            "false_per_loss": num(c.false_share), "absent_frames": c.absent_frames,
+            "lost_on_absent": c.lost_on_absent, "lost_share": num(c.lost_share)}
+
+
+def reacquire_lines(trackers: list[TrackerScores]) -> list[str]:
+    """The Markdown section on re-acquisition after absence (empty when no tracker has anything to count)."""
+    rows = [t for t in trackers if t.reacquire is not None]
+    if not rows:
+        return []
+    lines = ["\n## Re-acquisition after absence\n",
+             "Per absence stretch: frames from the target fully back in view to the first frame with IoU > 0.5 "
+             "(median; never: not re-acquired); false re-acquisitions (a re-detection whose box centre is off the "
+             "target) per loss (an onset of `lost`); the share of absent frames reported `lost`. Pooled over the "
+             "sequences with absence labels (docs/redetect.md).", "",
+             "| tracker | re-acquire (median frames, never) | false re-acq / losses | lost on absent | stretches |",
+             "|---|---|---|---|---|"]
+    for t in rows:
+        c = t.reacquire
+        med = "n/a" if math.isnan(c.median_frames) else f"{c.median_frames:g}"
+        lost = "n/a" if math.isnan(c.lost_share) else f"{c.lost_share:.2f}"
+        lines.append(f"| {t.name} | {med} ({c.never}) | {c.false_reacquisitions} / {c.losses} | {lost} | "
+                     f"{len(c.reacquire_frames)} |")
+    return lines
 
 
 def _finite(d: dict) -> dict:
@@ -82,10 +120,12 @@ def lost_lines(trackers: list[TrackerScores]) -> list[str]:
     if not rows:
         return []
     params = next((t.status_params for t, _ in rows if t.status_params is not None), None)
-    how = (f" (lost_below {params.lost_below:g}, track_above {params.track_above:g}, frames {params.frames})"
-           if params else "")
+    quantity = f", quantity {params.quantity}" if params and params.quantity != "score" else ""
+    how = (f" (lost_below {params.lost_below:g}, track_above {params.track_above:g}, frames {params.frames}"
+           f"{quantity})" if params else "")
     lines = ["\n## Lost-target signal vs absence\n",
-             f"The `lost` status{how}, derived from each frame's stored score, against the frames where the "
+             f"The `lost` status{how}, derived from each frame's stored score (or, with re-detection, as the "
+             "tracker stored it), against the frames where the "
              "dataset marks the target absent (LaSOT full_occlusion / out_of_view, GOT-10k absence); frame 0 "
              "left out, frames pooled over the sequences. The thresholds depend on the weights.", "",
              "| tracker | precision | recall | lost, absent | lost, present | not lost, absent | absent frames | "
@@ -161,6 +201,7 @@ def write_report(out_dir: Path, dataset: str, trackers: list[TrackerScores], fai
         for r in attr_rows:
             lines.append(f"| {r['attribute']} | {r['sequences']} | " + " | ".join(_fmt(r[t.name]) for t in trackers) + " |")
     lines += lost_lines(trackers)
+    lines += reacquire_lines(trackers)
 
     per_seq = {t.name: [_with_lost(s.summary(), t.lost.get(s.name)) for s in t.scores] for t in trackers}
     figure = "AO" if mode == "got10k" else "AUC"  # the column holds the mode's headline figure

@@ -14,7 +14,7 @@ Everything a user of the Python API needs is importable from here::
 
 The tracker constants (``TrackerParams``) are not an input: they come from
 the export's manifest (``tracker.params``), so this package no longer offers
-them beside the options a user sets (``StatusParams``, ``StreamOptions``,
+them beside the options a user sets (``StatusParams``, ``RedetectParams``, ``StreamOptions``,
 ``SessionConfig``); the type lives in :mod:`ettrack.common.params`.
 """
 
@@ -22,7 +22,7 @@ import warnings
 
 import ettrack.common  # noqa: F401  (first: turns the inference libraries' telemetry off)
 from ettrack.common.errors import BoxError, EttrackError, InputError, MissingExtraError, ModelFileError
-from ettrack.common.params import StatusParams
+from ettrack.common.params import RedetectParams, StatusParams
 
 from .live import LiveStream, StreamOptions, StreamStats
 from .loop import FrameRecord, TrackedClip, track_clip, track_sequence
@@ -34,7 +34,7 @@ __all__ = [
     # the trackers and what they return
     "Tracker", "MultiTracker", "TrackResult", "TargetState",
     # the options a user sets
-    "StatusParams", "StreamOptions", "SessionConfig",
+    "StatusParams", "RedetectParams", "StreamOptions", "SessionConfig",
     # opening an export
     "load_backend", "Backend", "GraphPair", "BACKENDS", "PRECISIONS",
     # frames: files, folders and cameras; live streams; one Frame shape from both

@@ -35,6 +35,9 @@ from .cli_options import (
     check_output_folders,
     mkdirs_option,
     progress_option,
+    redetect_options,
+    redetect_params,
+    status_given,
     status_options,
     status_params,
     verify_option,
@@ -43,7 +46,7 @@ from .cli_options import (
 )
 from .live import LiveStream, StreamOptions, StreamStats, is_stream_url
 from .loop import track_sequence
-from .results import BoxWriter, JsonlWriter, VideoWriter, draw_boxes
+from .results import BoxWriter, JsonlWriter, VideoWriter, draw_boxes, redetect_record
 from .session import load_backend
 from .sources import FrameSource, VideoSource, open_source
 from .tracker import MultiTracker
@@ -148,6 +151,8 @@ def run_tracking(
         frames = source.images()
         for rec in track_sequence(tracker, frames, boxes, max_frames=max_frames):
             extra: dict = {"statuses": rec.statuses}
+            if tracker.redetect_params is not None and rec.scores is not None:
+                extra.update(redetect_record(tracker.last_results))  # this frame's (the generator waits here)
             if live:
                 lf = source.last  # the frame this record is of (the generator is not advanced yet)
                 latency = rec.done - lf.captured_mono
@@ -222,7 +227,7 @@ def _silence_opencv() -> None:
               help="Boxes, one line per frame: x,y,w,h (several targets: x1,y1,w1,h1,x2,... on one line).")
 @click.option("--json", "json_path", type=click.Path(path_type=Path),
               help="JSON Lines, one record per frame: frame, boxes, scores, time_ms, statuses; live sources add "
-                   "stream_frame, captured_at, latency_ms.")
+                   "stream_frame, captured_at, latency_ms; --redetect adds reacquired, searched.")
 @click.option("--output-video", type=click.Path(path_type=Path), help="Annotated video (.mp4 or .avi).")
 @mkdirs_option
 @click.option("--threads", type=click.IntRange(min=1), default=None,
@@ -243,11 +248,12 @@ def _silence_opencv() -> None:
 @click.option("--reconnect-delay", type=click.FloatRange(min=0), default=0.5, show_default=True, metavar="SECONDS",
               help="Wait before the first reconnect attempt, doubled for each further one (at most 8 s).")
 @status_options
+@redetect_options
 def main(onnx_dir: Path, input_spec: str, bboxes: tuple[str, ...], init_file: Path | None,
          output: Path | None, json_path: Path | None, output_video: Path | None, mkdirs: bool,
          realtime: bool | None, open_timeout: float, read_timeout: float, reconnects: int, reconnect_delay: float,
-         lost_below: float, track_above: float, status_frames: int,
-         threads: int | None, backend: str, precision: str, no_verify: bool, max_frames: int | None,
+         lost_below: float, track_above: float, status_frames: int, status_quantity: str,
+         redetect: bool, redetect_budget: int, threads: int | None, backend: str, precision: str, no_verify: bool, max_frames: int | None,
          no_progress: bool) -> None:
     """Track the object(s) in INPUT: a video file, an image folder (or an OTB sequence folder), a camera index or a
     stream URL (rtsp://, http://, https://, udp://).
@@ -259,10 +265,8 @@ def main(onnx_dir: Path, input_spec: str, bboxes: tuple[str, ...], init_file: Pa
     source: FrameSource | LiveStream | None = None
     code = 0
     try:
-        try:
-            status = status_params(lost_below, track_above, status_frames)
-        except ValueError as e:
-            raise InputError(str(e)) from None
+        # none of the status options given: the export's recorded thresholds apply (docs/redetect.md)
+        status = status_params(lost_below, track_above, status_frames, status_quantity) if status_given() else None
         stream = StreamOptions(open_timeout_s=open_timeout, read_timeout_s=read_timeout, reconnects=reconnects,
                                reconnect_delay_s=reconnect_delay)
         source = open_input(input_spec, realtime, stream)  # first, so a bad INPUT is reported as such
@@ -271,7 +275,7 @@ def main(onnx_dir: Path, input_spec: str, bboxes: tuple[str, ...], init_file: Pa
         outputs = {"--output": output, "--json": json_path, "--output-video": output_video}
         check_output_folders(outputs, mkdirs)  # before the export is loaded and anything tracked
         graphs = load_backend(onnx_dir, backend, precision, threads=threads, verify=not no_verify, notify=say)
-        tracker = MultiTracker(graphs, status=status)
+        tracker = MultiTracker(graphs, status=status, redetect=redetect_params(redetect, redetect_budget))
         weights_note_once(getattr(graphs, "manifest", None), say)
         if not any(outputs.values()):
             say("note: no --output, --json or --output-video: the boxes are not written, only the summary line")

@@ -19,15 +19,16 @@ from typing import Any, TypeVar
 import click
 
 from ettrack.common.errors import InputError
-from ettrack.common.params import StatusParams
+from ettrack.common.params import STATUS_QUANTITIES, RedetectParams, StatusParams
 from ettrack.common.util import ettrack_version, write_atomic
 
 from .session import BACKENDS, PRECISIONS
 
 F = TypeVar("F", bound=Callable[..., Any])
 
-__all__ = ["backend_options", "check_output_folders", "mkdirs_option", "progress_option", "status_options",
-           "status_params", "verify_option", "version_option", "weights_note_once"]
+__all__ = ["STATUS_OPTION_NAMES", "backend_options", "check_output_folders", "mkdirs_option", "progress_option",
+           "redetect_options", "redetect_params", "status_given", "status_options", "status_params", "verify_option",
+           "version_option", "weights_note_once"]
 
 
 def version_option(prog: str) -> Callable[[F], F]:
@@ -61,22 +62,67 @@ def backend_options(f: F) -> F:
     ])
 
 
+#: The arguments :func:`status_options` adds (what :func:`status_given` looks for on the command line).
+STATUS_OPTION_NAMES: tuple[str, ...] = ("lost_below", "track_above", "status_frames", "status_quantity")
+
+
 def status_options(f: F) -> F:
-    """The lost-target status thresholds (arguments ``lost_below``, ``track_above``, ``status_frames``)."""
+    """The lost-target status (arguments ``lost_below``, ``track_above``, ``status_frames``, ``status_quantity``).
+
+    The thresholds are plain floats: their range depends on the quantity
+    (``[0, 1]`` for the score, any finite pair for a logit), which
+    :class:`StatusParams` checks as one error (:func:`status_params`).
+    """
     return _apply(f, [
-        click.option("--lost-below", type=click.FloatRange(0, 1), default=StatusParams.lost_below, show_default=True,
-                     help="Status 'lost' after --status-frames updates in a row with a score below this."),
-        click.option("--track-above", type=click.FloatRange(0, 1), default=StatusParams.track_above,
-                     show_default=True,
+        click.option("--lost-below", type=float, default=StatusParams.lost_below, show_default=True,
+                     help="Status 'lost' after --status-frames updates in a row with the status quantity below this."),
+        click.option("--track-above", type=float, default=StatusParams.track_above, show_default=True,
                      help="Status 'tracking' again only after --status-frames updates in a row at or above this."),
         click.option("--status-frames", type=click.IntRange(min=1), default=StatusParams.frames, show_default=True,
                      help="Run length that changes the status (one bad frame never flips it)."),
+        click.option("--status-quantity", type=click.Choice(STATUS_QUANTITIES), default=StatusParams.quantity,
+                     show_default=True,
+                     help="The number the status thresholds apply to (docs/redetect.md)."),
     ])
 
 
-def status_params(lost_below: float, track_above: float, status_frames: int) -> StatusParams:
-    """The :class:`StatusParams` of :func:`status_options`' three values."""
-    return StatusParams(lost_below, track_above, status_frames)
+def status_params(lost_below: float, track_above: float, status_frames: int,
+                  status_quantity: str = StatusParams.quantity) -> StatusParams:
+    """The :class:`StatusParams` of :func:`status_options`' values; a bad combination is an :class:`InputError`."""
+    try:
+        return StatusParams(lost_below, track_above, status_frames, status_quantity)
+    except ValueError as e:
+        raise InputError(str(e)) from None
+
+
+def status_given(ctx: click.Context | None = None) -> bool:
+    """Whether any of :func:`status_options` was given on the command line (not left at its default).
+
+    When none was, a command passes ``status=None`` so the export's recorded
+    thresholds (its manifest's ``"status"``) apply, not the class defaults.
+    """
+    from click.core import ParameterSource
+
+    ctx = ctx or click.get_current_context()
+    return any(ctx.get_parameter_source(n) not in (None, ParameterSource.DEFAULT) for n in STATUS_OPTION_NAMES)
+
+
+def redetect_options(f: F) -> F:
+    """``--redetect`` and ``--redetect-budget`` (arguments ``redetect``, ``redetect_budget``)."""
+    return _apply(f, [
+        click.option("--redetect", is_flag=True,
+                     help="While a target is lost, search the whole frame for it (opt-in; while tracking the boxes "
+                          "are the same as without; docs/redetect.md)."),
+        click.option("--redetect-budget", type=click.IntRange(min=1), default=RedetectParams().budget,
+                     show_default=True,
+                     help="Search crops per frame while lost (with --redetect): more covers the frame sooner, each "
+                          "costs about one more crop's time."),
+    ])
+
+
+def redetect_params(redetect: bool, redetect_budget: int) -> RedetectParams | None:
+    """The :class:`RedetectParams` of :func:`redetect_options`' values, ``None`` without ``--redetect``."""
+    return RedetectParams(redetect_budget) if redetect else None
 
 
 def progress_option(f: F) -> F:

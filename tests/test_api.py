@@ -28,7 +28,8 @@ from .mjpeg_server import MjpegServer
 API = {
     "Tracker": "ettrack.runtime.tracker", "MultiTracker": "ettrack.runtime.tracker",
     "TrackResult": "ettrack.runtime.tracker", "TargetState": "ettrack.runtime.tracker",
-    "StatusParams": "ettrack.common.params", "StreamOptions": "ettrack.runtime.live",
+    "StatusParams": "ettrack.common.params", "RedetectParams": "ettrack.common.params",
+    "StreamOptions": "ettrack.runtime.live",
     "SessionConfig": "ettrack.runtime.session",
     "load_backend": "ettrack.runtime.session", "Backend": "ettrack.runtime.session",
     "GraphPair": "ettrack.runtime.session", "BACKENDS": "ettrack.runtime.session",
