@@ -149,3 +149,28 @@ def test_eval_redetect_needs_tracking(reentry_clips: Path, tmp_path: Path) -> No
     r = CliRunner().invoke(eval_main, ["--no-progress", "--results-only", "--dataset", str(reentry_clips),
                                        "--format", "lasot", "--results", str(tmp_path), "--redetect"])
     assert r.exit_code == 2 and "--redetect" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_demo_export_records_its_status(demo_export: Path) -> None:
+    """An export of the demo weights records the thresholds measured on them (StatusParams' defaults)."""
+    from ettrack.common.params import StatusParams
+
+    recorded = json.loads((demo_export / "manifest.json").read_text())["status"]
+    assert StatusParams.from_dict(recorded) == StatusParams()
+
+
+def test_recorded_status_applies_unless_given(demo_export: Path, bundled_clip: Path, tmp_path: Path,
+                                              export_copy) -> None:
+    """No status option given: the export's recorded thresholds apply; any one given: the command line's."""
+    exp = export_copy(demo_export, tmp_path / "exp")
+    manifest = exp / "manifest.json"
+    raw = json.loads(manifest.read_text())
+    raw["status"] = {"lost_below": 0.9995, "track_above": 0.9999, "frames": 1, "quantity": "score"}  # FORCE_LOST
+    manifest.write_text(json.dumps(raw, indent=2) + "\n")
+    recorded, given = tmp_path / "recorded.jsonl", tmp_path / "given.jsonl"
+    assert track(["--onnx", exp, bundled_clip, "--json", recorded]).exit_code == 0
+    # the defaults' values, given explicitly: the command line wins over the manifest
+    r = track(["--onnx", exp, bundled_clip, "--json", given, "--status-frames", "3"])
+    assert r.exit_code == 0, r.output
+    assert records(recorded)[1]["statuses"] == ["lost"]  # frame 1: below 0.9995 at once (FORCE_LOST's comment)
+    assert all(rec["statuses"] == ["tracking"] for rec in records(given))  # 0.85 / 0.95 / 3: never lost here
