@@ -23,7 +23,7 @@ __all__ = ["BF16_MAX_ABS", "DECIMALS_6_ABS", "DECIMALS_8_ABS", "DEMO_LAST_IOU", 
            "F32_FEW_ULPS", "F64_CHAIN", "F64_COMPLEMENT", "F64_EPS", "F64_FEW_ULPS", "F64_LIBM", "F64_SUM_REL",
            "FP16_FILE_RATIO_MAX", "FP16_WEIGHTS_REL", "FP32_BOUND", "FP32_IOU_MIN", "FPS_REL", "HAND_DECIMALS_REL",
            "IOU_SELF_ABS", "MULTI_BOX_PX", "REF_TRACK_IOU_MIN", "RESULT_4_DECIMALS_ABS", "RESUME_WEIGHTS_ABS",
-           "SIGMOID_20_TAIL", "TORCH_REL_BOUND", "UNREACHABLE_BOUND", "VOT_BAG_AREA_REL", "VOT_RECT_CENTRE_ABS",
+           "SIGMOID_20_TAIL", "TOOLS_TRACK_ABS", "TORCH_REL_BOUND", "UNREACHABLE_BOUND", "VOT_BAG_AREA_REL", "VOT_RECT_CENTRE_ABS",
            "VOT_RECT_SIDE_ABS", "rel_max_abs"]
 
 # ----------------------------------------------------------------------------- float32 networks
@@ -185,6 +185,15 @@ RESULT_4_DECIMALS_ABS = 6e-5
 #: timescale); OpenCV writes 12 fps as 12/1 and reads exactly 12.0 (opencv 4.x here). 1e-6 admits only the float
 #: rounding of such a ratio, never another rate (12.5 would be 4e-2 off).
 FPS_REL = 1e-6
+
+#: One sequence tracked by two of our tools (ettrack-track, ettrack-eval, ettrack-vot over TraX, or one TraX tracker
+#: started from a polygon, a rectangle and a mask of the same object), frame px. Each tool tracks in float64 with the
+#: same graphs from the same start box, but that box reaches it through a different path: 4-decimal box files
+#: (<= 5e-5), TraX's float32 regions (<= 3.1e-5 at <= 640 px), the toolkit's mask-to-region conversion. A start
+#: difference of ~1e-4 px moves the first crop by that much; the network's outputs are smooth in the crop (bilinear
+#: resampling), so later boxes differ by the same order, ~1e-4 px, and 1e-3 leaves 10x for it to grow over a
+#: 60-frame clip. The rules the tests tell apart (pysot's box vs the min/max rectangle) differ by ~11 px.
+TOOLS_TRACK_ABS = 1e-3
 
 
 # ----------------------------------------------------------------------------- tracking the demo clip

@@ -24,18 +24,13 @@ from ettrack.runtime.loop import read_image_files, track_clip, track_lockstep
 from ettrack.runtime.session import GraphPair
 from ettrack.runtime.tracker import Tracker
 
+from .bounds import FP32_IOU_MIN
 from .conftest import SHARED, export_copy
 
 # ONNX fp32 vs PyTorch parity is held to the project's one bound, FP32_BOUND (ettrack.common.parity: 1e-4 in the
 # network's units, template features, cls logits, reg / stride; derived there from float32's rounding, measured
 # 9e-6 on the Intel Xeon, 1.3e-5 on the AMD EPYC Zen 3). Reg stays in pixels in the report.
-# Per-frame IoU of the ONNX-fp32 tracker vs the PyTorch-backed tracker over the quick bench's 16 frames of the
-# bundled clip. Derivation: each update's outputs differ by <= FP32_BOUND, so reg by <= 1e-4 * 16 = 1.6e-3 search
-# px; the first box (44 x 36 px) gives a 256 crop of s_x = 161 frame px (0.63 frame px per crop px), so each box
-# side moves by <= 1e-3 frame px, 1 - IoU <= 2e-3 / 44 + 2e-3 / 36 ~ 1e-4 per update, <= 1.5e-3 after 15 updates
-# if every difference added up. 0.99 leaves ~6x for the penalties and the smoothing that turn a reg difference into
-# a box difference; a peak flip (two score peaks within 1e-4 logits) is what it would catch.
-FP32_IOU_MIN = 0.99
+# FP32_IOU_MIN (tests/bounds.py): per-frame IoU of the ONNX-fp32 tracker vs the PyTorch-backed one, derived there.
 
 
 def _few_frames(bundled_clip: Path, dest: Path, count: int, gt_lines: list[str] | None) -> Path:

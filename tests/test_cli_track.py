@@ -28,6 +28,8 @@ from click.testing import CliRunner, Result
 
 from ettrack.runtime.cli import EXIT_INTERRUPTED, EXIT_STOPPED_EARLY, main
 
+from .bounds import FP32_BOUND, FP32_IOU_MIN, REF_TRACK_IOU_MIN, RESULT_4_DECIMALS_ABS, UNREACHABLE_BOUND
+
 SUMMARY = re.compile(r"^frames (\d+), mean FPS \d+\.\d, mean score (\d+\.\d{3}|nan)", re.M)
 DEV_BOX = "254,138,52,44"  # first line of seq_dev_orbit/groundtruth_rect.txt
 DEV_BOX_LINE = "254.0000,138.0000,52.0000,44.0000"
@@ -101,7 +103,7 @@ def iou(a, b) -> float:
 def assert_matches_ref(rows: list[list[float]], ref_boxes: list[list[float]]) -> None:
     assert len(rows) <= len(ref_boxes)
     for i, (got, want) in enumerate(zip(rows, ref_boxes, strict=False)):
-        assert iou(got, want) >= 0.99, (i, got, want)
+        assert iou(got, want) >= REF_TRACK_IOU_MIN, (i, got, want)
 
 
 def track_script() -> list[str]:
@@ -175,7 +177,7 @@ def test_otb_folder_all_outputs(ref_export, dev_orbit, ref_tracks, tmp_path):
         assert rec["frame"] == i
         assert len(rec["statuses"]) == 1 and rec["statuses"][0] in ("tracking", "uncertain", "lost")
         assert len(rec["boxes"]) == 1
-        assert rec["boxes"][0] == pytest.approx(rows[i], abs=1e-3)
+        assert rec["boxes"][0] == pytest.approx(rows[i], abs=RESULT_4_DECIMALS_ABS)
         assert isinstance(rec["time_ms"], (int, float)) and rec["time_ms"] >= 0
         if i == 0:
             assert rec["scores"] is None
@@ -249,7 +251,7 @@ def test_video_input_with_max_frames(demo_export, clip_video, tmp_path):
     rows = read_lines(out)
     assert len(rows) == 15
     first_gt = [float(v) for v in (clip_video / "groundtruth_rect.txt").read_text().splitlines()[0].split(",")]
-    assert rows[0] == pytest.approx(first_gt, abs=1e-4)
+    assert rows[0] == pytest.approx(first_gt, abs=RESULT_4_DECIMALS_ABS)
     assert drop_note(result.stderr) == ""  # no warning: stopping at --max-frames is not "ended early"
 
 
@@ -576,7 +578,7 @@ def test_ctrl_c_keeps_results(demo_export, clip_video, tmp_path):
     assert before <= len(rows) < 180  # stopped before the video's end
     assert out.read_text().endswith("\n")
     first_gt = [float(v) for v in (clip_video / "groundtruth_rect.txt").read_text().splitlines()[0].split(",")]
-    assert rows[0] == pytest.approx(first_gt, abs=1e-4)
+    assert rows[0] == pytest.approx(first_gt, abs=RESULT_4_DECIMALS_ABS)
     m = SUMMARY.search(stdout)
     assert m, stdout
     # The summary counts the frames actually done (the write of the last line may precede the count by a hair).
@@ -616,7 +618,7 @@ def test_backend_openvino_tracks_as_onnxruntime_checked_once_in_the_user_cache(d
         (record,) = cache_records(tmp_path / "cache").values()
         assert record["passed"] is True
         for i, (a, b) in enumerate(zip(read_lines(got), read_lines(ref), strict=True)):
-            assert iou(a, b) >= 0.99, (i, a, b)
+            assert iou(a, b) >= FP32_IOU_MIN, (i, a, b)
         again = cli("--onnx", demo_export, bundled_clip, "--max-frames", 3, "--backend", "openvino")
         assert_ok(again, 3)
         assert "checking" not in again.stderr  # recorded: not checked again
@@ -643,7 +645,7 @@ def test_backend_openvino_bf16_tracks(demo_export, bundled_clip, tmp_path, monke
     assert len(read_lines(out)) == 60
     (entry,) = cache_records(tmp_path / "cache").values()
     # bf16 is reported, not held: its 8-bit mantissa puts it far above the fp32 bound (FP32_BOUND, 1e-4)
-    assert entry["passed"] is None and entry["max_abs"] > 1e-4 and entry["cpu"] == cpu.cpu_model()
+    assert entry["passed"] is None and entry["max_abs"] > FP32_BOUND and entry["cpu"] == cpu.cpu_model()
 
 
 def test_backend_onnxruntime_has_no_bf16(demo_export, bundled_clip):
@@ -696,14 +698,14 @@ def test_backend_fp32_outside_the_bound_is_an_error(demo_export, bundled_clip, t
 
     _ov()
     exp = link_copy(demo_export, tmp_path / "exp")
-    set_tolerance(exp, 1e-9)
+    set_tolerance(exp, UNREACHABLE_BOUND)
     result = cli("--onnx", exp, bundled_clip, "--backend", "openvino")
     assert_clean(result)
     assert result.exit_code == 2 and result.stdout == "", result.output
     *check, last = result.stderr.strip().splitlines()  # the check's own lines come first, then the one error
     assert check[0].startswith("ettrack-track: checking openvino/fp32") and "FAILED" in check[-1]
     assert last.startswith("ettrack-track: error: openvino/fp32 differs from onnxruntime fp32"), last
-    assert "> 1e-09" in last and "--backend onnxruntime" in last
+    assert f"> {UNREACHABLE_BOUND:g}" in last and "--backend onnxruntime" in last
 
 
 def test_backend_first_use_from_a_read_only_export_records_in_the_cache(demo_export, bundled_clip, tmp_path):

@@ -40,6 +40,8 @@ from ettrack.eval.vot import (
 )
 from ettrack.runtime.tracker import Tracker, TrackResult
 
+from .bounds import RESULT_4_DECIMALS_ABS, TOOLS_TRACK_ABS
+
 BIN = Path(sys.executable).parent
 ETTRACK_VOT = BIN / "ettrack-vot"
 VOT = BIN / "vot"
@@ -471,8 +473,8 @@ def test_toolkit_runtime_rectangle_polygon_mask(demo_export, tmp_path, monkeypat
                 assert 0.0 <= score <= 1.0 and math.isfinite(score)
                 track.append((state.region.x, state.region.y, state.region.width, state.region.height, score))
             tracks[name] = track
-    np.testing.assert_allclose(tracks["polygon"], tracks["rectangle"], atol=1e-3)
-    np.testing.assert_allclose(tracks["mask"], tracks["rectangle"], atol=1e-3)
+    np.testing.assert_allclose(tracks["polygon"], tracks["rectangle"], atol=TOOLS_TRACK_ABS)
+    np.testing.assert_allclose(tracks["mask"], tracks["rectangle"], atol=TOOLS_TRACK_ABS)
 
 
 def rotated_box(box, degrees: float) -> list[float]:
@@ -545,10 +547,10 @@ def test_track_eval_and_vot_start_a_polygon_sequence_from_the_same_box(demo_expo
             served.append((r.x, r.y, r.width, r.height))
 
     assert track.shape == evaluated.shape == (n, 4)
-    np.testing.assert_allclose(track[0], start, atol=1e-4)  # the box files keep 4 decimals
-    np.testing.assert_allclose(evaluated[0], start, atol=1e-4)
-    np.testing.assert_allclose(evaluated[1:], track[1:], atol=1e-3)
-    np.testing.assert_allclose(np.array(served), track[1:], atol=1e-3)
+    np.testing.assert_allclose(track[0], start, atol=RESULT_4_DECIMALS_ABS)  # the box files keep 4 decimals
+    np.testing.assert_allclose(evaluated[0], start, atol=RESULT_4_DECIMALS_ABS)
+    np.testing.assert_allclose(evaluated[1:], track[1:], atol=TOOLS_TRACK_ABS)
+    np.testing.assert_allclose(np.array(served), track[1:], atol=TOOLS_TRACK_ABS)
     # the check tells the rules apart: started from the min/max rectangle, frame 1 lands pixels away (~11 px)
     other = Tracker(demo_export, threads=1)
     other.init(cv2.imread(str(seq / "color" / "00000001.jpg")), tuple(min_max))
