@@ -29,6 +29,7 @@ from click.testing import CliRunner, Result
 from ettrack.runtime.cli import EXIT_INTERRUPTED, EXIT_STOPPED_EARLY, main
 
 from .bounds import FP32_BOUND, FP32_IOU_MIN, REF_TRACK_IOU_MIN, RESULT_4_DECIMALS_ABS, UNREACHABLE_BOUND
+from .conftest import export_copy
 
 SUMMARY = re.compile(r"^frames (\d+), mean FPS \d+\.\d, mean score (\d+\.\d{3}|nan)", re.M)
 DEV_BOX = "254,138,52,44"  # first line of seq_dev_orbit/groundtruth_rect.txt
@@ -694,10 +695,10 @@ def test_backend_openvino_cannot_load_the_export(demo_export, bundled_clip, tmp_
 
 
 def test_backend_fp32_outside_the_bound_is_an_error(demo_export, bundled_clip, tmp_path):
-    from .test_backends import link_copy, set_tolerance
+    from .test_backends import set_tolerance
 
     _ov()
-    exp = link_copy(demo_export, tmp_path / "exp")
+    exp = export_copy(demo_export, tmp_path / "exp")
     set_tolerance(exp, UNREACHABLE_BOUND)
     result = cli("--onnx", exp, bundled_clip, "--backend", "openvino")
     assert_clean(result)
@@ -710,10 +711,9 @@ def test_backend_fp32_outside_the_bound_is_an_error(demo_export, bundled_clip, t
 
 def test_backend_first_use_from_a_read_only_export_records_in_the_cache(demo_export, bundled_clip, tmp_path):
     """A read-only export folder (real process, read-only mount or mode): checked, recorded in the cache, no warning."""
-    from .test_backends import link_copy
 
     _ov()
-    exp = link_copy(demo_export, tmp_path / "exp")
+    exp = export_copy(demo_export, tmp_path / "exp")
     before = (exp / "manifest.json").read_text()
     if os.geteuid() == 0:  # root writes through any mode: a read-only bind mount in a mount namespace of its own
         prefix = ["unshare", "-m", "sh", "-c",
