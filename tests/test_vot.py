@@ -552,6 +552,6 @@ def test_track_eval_and_vot_start_a_polygon_sequence_from_the_same_box(demo_expo
     np.testing.assert_allclose(evaluated[1:], track[1:], atol=TOOLS_TRACK_ABS)
     np.testing.assert_allclose(np.array(served), track[1:], atol=TOOLS_TRACK_ABS)
     # the check tells the rules apart: started from the min/max rectangle, frame 1 lands pixels away (~11 px)
-    other = Tracker(demo_export, threads=1)
+    other = Tracker.from_export(demo_export, threads=1)
     other.init(cv2.imread(str(seq / "color" / "00000001.jpg")), tuple(min_max))
     assert np.abs(np.array(other.update(cv2.imread(str(seq / "color" / "00000002.jpg"))).box) - track[1]).max() > 1.0
