@@ -257,6 +257,25 @@ def _ramp(n: int, start: int, rise: int, hold: int) -> np.ndarray:
     return r
 
 
+def _absence_path(rng: np.random.Generator, frames: int, st: _Start):
+    """The target's path in a clip where it goes away: shape, centre, camera, and how long it takes to go and stays.
+
+    Shared by the absence and re-entry clips; the draws come in one order, so
+    each clip's seed gives the same frames as before. ``reach``: the target's
+    pixels all lie within this distance of its centre.
+    """
+    ws, hs, angle = _shape_path(rng, frames, st, 0.25)
+    reach = 0.5 * np.hypot(ws, hs)
+    rx = max(1.0, 0.6 * (st.fw / 2 - 1.5 * reach.max()))
+    ry = max(1.0, 0.6 * (st.fh / 2 - 1.5 * reach.max()))
+    cx = st.fw / 2 + rx * _smooth_path(rng, frames)
+    cy = st.fh / 2 + ry * _smooth_path(rng, frames)
+    cam_x, cam_y = _camera(rng, frames, st.margin)
+    rise = int(rng.integers(8, 15))
+    hold = int(rng.integers(15, 36))
+    return ws, hs, angle, reach, cx, cy, cam_x, cam_y, rise, hold
+
+
 def write_absence_clip(
     out_dir: str | Path,
     seed: int,
@@ -295,16 +314,7 @@ def write_absence_clip(
     fh, fw = st.fh, st.fw
     if distractors is None:
         distractors = int(rng.integers(0, 2))
-    ws, hs, angle = _shape_path(rng, frames, st, 0.25)
-    reach = 0.5 * np.hypot(ws, hs)  # the target's pixels all lie within this distance of its centre
-    rx = max(1.0, 0.6 * (fw / 2 - 1.5 * reach.max()))
-    ry = max(1.0, 0.6 * (fh / 2 - 1.5 * reach.max()))
-    cx = fw / 2 + rx * _smooth_path(rng, frames)
-    cy = fh / 2 + ry * _smooth_path(rng, frames)
-    cam_x, cam_y = _camera(rng, frames, st.margin)
-
-    rise = int(rng.integers(8, 15))
-    hold = int(rng.integers(15, 36))
+    ws, hs, angle, reach, cx, cy, cam_x, cam_y, rise, hold = _absence_path(rng, frames, st)
     start = int(rng.integers(frames // 5, max(frames // 5 + 1, frames - 2 * rise - hold - frames // 6)))
     ramp = _ramp(frames, start, rise, hold)
     gap = 6.0  # px beyond the frame edge / around the target when absent
@@ -397,15 +407,7 @@ def write_reentry_clip(
     rng = np.random.default_rng([REENTRY_STREAM, int(seed)])
     st = _start(rng, size, 0.2, photo_prob, None)
     fh, fw = st.fh, st.fw
-    ws, hs, angle = _shape_path(rng, frames, st, 0.25)
-    reach = 0.5 * np.hypot(ws, hs)
-    rx = max(1.0, 0.6 * (fw / 2 - 1.5 * reach.max()))
-    ry = max(1.0, 0.6 * (fh / 2 - 1.5 * reach.max()))
-    cx = fw / 2 + rx * _smooth_path(rng, frames)
-    cy = fh / 2 + ry * _smooth_path(rng, frames)
-    cam_x, cam_y = _camera(rng, frames, st.margin)
-    rise = int(rng.integers(8, 15))
-    hold = int(rng.integers(15, 36))
+    ws, hs, angle, reach, cx, cy, cam_x, cam_y, rise, hold = _absence_path(rng, frames, st)
     start = int(rng.integers(frames // 5, max(frames // 5 + 1, frames - 2 * rise - hold - frames // 4)))
     ramp = _ramp(frames, start, rise, hold)
     side = int(rng.integers(0, 4))  # leaves across 0 left, 1 right, 2 top, 3 bottom; comes back across the opposite
