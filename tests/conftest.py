@@ -12,9 +12,13 @@ At the end of the run each shared export is checked to be as it was made.
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import shutil
+import subprocess
+import sys
+import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -144,10 +148,40 @@ def ref_ckpt() -> Path:
     return need(REF_CKPT)
 
 
+def pytest_collection_finish(session: pytest.Session) -> None:
+    """Start ``ref_export``'s trace in the background as soon as the run's tests are known, where one needs it.
+
+    The first test that needs it comes minutes into the run (after the files
+    that use ``demo_export``), so ``ettrack-export`` in a subprocess traces it
+    on the other core meanwhile: ~40 s off the run's wall time, the same export
+    as the in-process one (the CLI's defaults are ``ExportConfig``'s).
+    """
+    tool = Path(sys.executable).parent / "ettrack-export"
+    if not REF_CKPT.is_file() or not tool.is_file() or importlib.util.find_spec("torch") is None:
+        return
+    if not any("ref_export" in getattr(item, "fixturenames", ()) for item in session.items):
+        return
+    base = Path(tempfile.mkdtemp(prefix="ettrack-test-ref-"))
+    log = open(base / "export.log", "w")  # closed in pytest_unconfigure
+    proc = subprocess.Popen([str(tool), str(REF_CKPT), str(base / "export")], stdout=log, stderr=subprocess.STDOUT,
+                            stdin=subprocess.DEVNULL)
+    session.config._ettrack_ref_export = (proc, base, log)  # type: ignore[attr-defined]
+
+
 @pytest.fixture(scope="session")
-def ref_export(tmp_path_factory: pytest.TempPathFactory, ref_ckpt: Path) -> Iterator[Path]:
+def ref_export(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory,
+               ref_ckpt: Path) -> Iterator[Path]:
     """template.onnx + search.onnx + manifest.json exported (and verified) from the fixture checkpoint; read-only."""
     pytest.importorskip("torch")
+    background = getattr(request.config, "_ettrack_ref_export", None)
+    if background is not None:  # started by pytest_collection_finish
+        proc, base, log = background
+        if proc.wait(timeout=1800) != 0:
+            log.flush()
+            pytest.fail(f"ettrack-export of {ref_ckpt} failed (exit {proc.returncode}): "
+                        f"{(base / 'export.log').read_text()[-2000:]}")
+        yield from _shared(base / "export")
+        return
     from ettrack.export.exporter import ExportConfig, run_export
 
     out = tmp_path_factory.mktemp("ref_export")
@@ -220,7 +254,6 @@ def pytest_configure(config: pytest.Config) -> None:
     console scripts) inherit the folder. Every other tool's cache in it (pip's wheels, matplotlib's fonts) is a
     link to the developer's own, so nothing else is rebuilt or downloaded again.
     """
-    import tempfile
 
     real = os.environ.get("XDG_CACHE_HOME", "")
     real_cache = Path(real) if real and os.path.isabs(real) else Path.home() / ".cache"
@@ -237,6 +270,14 @@ def pytest_unconfigure(config: pytest.Config) -> None:
     folder = getattr(config, "_ettrack_cache", None)
     if folder:
         shutil.rmtree(folder, ignore_errors=True)
+    background = getattr(config, "_ettrack_ref_export", None)
+    if background is not None:  # the background export of pytest_collection_finish: stopped if still running
+        proc, base, log = background
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        log.close()
+        shutil.rmtree(base, ignore_errors=True)
 
 
 @pytest.hookimpl(tryfirst=True)
