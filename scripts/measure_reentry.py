@@ -28,6 +28,7 @@ from ettrack.eval import reacquire as rq
 from ettrack.eval.datasets import load_dataset
 from ettrack.eval.metrics import evaluate_sequence
 from ettrack.runtime.loop import read_image_files
+from ettrack.runtime.sources import read_capture
 from ettrack.runtime.status import LOST
 from ettrack.runtime.tracker import Tracker
 from ettrack.train.synthetic import write_reentry_clips
@@ -95,10 +96,7 @@ def paste_reentry(video: Path, boxes: Path, other: Path, out: Path, before: int 
 
     cap = cv2.VideoCapture(str(video))
     frames = []
-    while True:
-        ok, f = cap.read()
-        if not ok:
-            break
+    while (f := read_capture(cap)) is not None:
         frames.append(f)
     gt = np.loadtxt(boxes, delimiter=",").reshape(-1, 4)
     h, w = frames[0].shape[:2]

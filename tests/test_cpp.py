@@ -26,7 +26,7 @@ from ettrack.common.geometry import iou
 from ettrack.common.params import StatusParams
 from ettrack.runtime import Tracker
 from ettrack.runtime.boxes import read_init_file
-from ettrack.runtime.sources import list_images
+from ettrack.runtime.sources import list_images, read_capture
 from ettrack.runtime.status import status_sequence
 
 from .conftest import OTB_CROSSING, VOT_BAG
@@ -170,10 +170,7 @@ def _real_clip(path: Path, tmp: Path) -> tuple[Path, list[np.ndarray], tuple]:
     if video:
         cap = cv2.VideoCapture(str(video[0]))
         frames = []
-        while True:
-            ok, f = cap.read()
-            if not ok or f is None:
-                break
+        while (f := read_capture(cap)) is not None:
             frames.append(f)
         cap.release()
     else:

@@ -28,7 +28,7 @@ from ettrack.common.cpu import cpu_model, features_summary
 from ettrack.runtime import Tracker
 from ettrack.runtime.boxes import read_init_file
 from ettrack.runtime.loop import track_sequence
-from ettrack.runtime.sources import list_images
+from ettrack.runtime.sources import list_images, read_capture
 
 REPO = Path(__file__).resolve().parents[2]
 TOOL = REPO / "build" / "cpp" / "ettrack-track-cpp"
@@ -43,10 +43,7 @@ def decode(clip: Path, out: Path) -> tuple[list, tuple]:
     frames = []
     if videos:
         cap = cv2.VideoCapture(str(videos[0]))
-        while True:
-            ok, f = cap.read()
-            if not ok or f is None:
-                break
+        while (f := read_capture(cap)) is not None:
             frames.append(f)
         cap.release()
     else:
