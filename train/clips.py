@@ -257,6 +257,20 @@ def _ramp(n: int, start: int, rise: int, hold: int) -> np.ndarray:
     return r
 
 
+def _labels(found: Sequence[tuple[np.ndarray | None, bool]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A rendered clip's per-frame labels: boxes (x, y, w, h; zeros where out of view), out of view, occluded."""
+    gt = np.zeros((len(found), 4))
+    out_of_view = np.zeros(len(found), bool)
+    occluded = np.zeros(len(found), bool)
+    for i, (box, visible) in enumerate(found):
+        if box is None:
+            out_of_view[i] = True
+        else:
+            gt[i] = [box[0], box[1], box[2] - box[0], box[3] - box[1]]
+            occluded[i] = not visible
+    return gt, out_of_view, occluded
+
+
 def _absence_path(rng: np.random.Generator, frames: int, st: _Start):
     """The target's path in a clip where it goes away: shape, centre, camera, and how long it takes to go and stays.
 
@@ -344,15 +358,7 @@ def write_absence_clip(
 
     out = Path(out_dir)
     found = _render(_Clip(st, cam_x, cam_y, (cx, cy, ws, hs, angle), others, occluder, None, noise), rng, out, ext)
-    gt = np.zeros((frames, 4))
-    out_of_view = np.zeros(frames, bool)
-    occluded = np.zeros(frames, bool)
-    for i, (box, visible) in enumerate(found):
-        if box is None:
-            out_of_view[i] = True
-        else:
-            gt[i] = [box[0], box[1], box[2] - box[0], box[3] - box[1]]
-            occluded[i] = not visible
+    gt, out_of_view, occluded = _labels(found)
     if out_of_view[0] or occluded[0]:  # the path keeps frame 0 clear of both; stay safe
         raise RuntimeError(f"absence clip {kind} seed {seed}: the target is hidden on the first frame")
     _write_boxes(out / "groundtruth.txt", gt)
@@ -428,13 +434,7 @@ def write_reentry_clip(
 
     out = Path(out_dir)
     found = _render(_Clip(st, cam_x, cam_y, (cx, cy, ws, hs, angle), others, None, None, noise), rng, out, ext)
-    gt = np.zeros((frames, 4))
-    out_of_view = np.zeros(frames, bool)
-    for i, (box, _) in enumerate(found):
-        if box is None:
-            out_of_view[i] = True
-        else:
-            gt[i] = [box[0], box[1], box[2] - box[0], box[3] - box[1]]
+    gt, out_of_view, _ = _labels(found)
     if out_of_view[0]:
         raise RuntimeError(f"re-entry clip seed {seed}: the target is out of the frame on the first frame")
     _write_boxes(out / "groundtruth.txt", gt)
