@@ -115,6 +115,18 @@ def markdown(result: dict) -> str:
             f"| {r['variant']} | {r['threads']} | {_cell(r['template'])} | {_cell(r['search'])} | {roof} | "
             f"{t['pre_ms'] + t['post_ms']:.2f} | {_cell(t['frame'])} | {t['fps']:.1f} | {multi} | {cr} | {iou_} |"
         )
+    summary = result.get("summary")
+    if summary:
+        threads = summary["threads"]
+        lines += ["", "Every variant against onnxruntime fp32 (end-to-end tracking, the rows above): track FPS (x onnx-fp32 "
+                  "at the same thread count) and the per-frame IoU of its tracker's boxes vs the onnx-fp32 tracker's",
+                  "", "| variant | " + " | ".join(f"FPS {t} thr (x fp32)" for t in threads) + " | best (x fp32) | "
+                  "IoU vs fp32 tracker, mean / min |", "|---|" + "---|" * len(threads) + "---|---|"]
+        for name, s_ in summary["variants"].items():
+            cells = [f"{s_['fps'][str(t)]:.1f} ({s_['ratio'][str(t)]:.2f}x)" if str(t) in s_["fps"] else "n/a"
+                     for t in threads]
+            iou_ = "reference" if s_["iou_mean"] is None else f"{s_['iou_mean']:.4f} / {s_['iou_min']:.4f}"
+            lines.append(f"| {name} | " + " | ".join(cells) + f" | {s_['best_ratio']:.2f}x | {iou_} |")
     for note in result["notes"]:
         lines.append(f"\n* {note}")
     if "ratios" in result:
@@ -273,6 +285,7 @@ def run_bench(onnx_dir: Path, checkpoint: Path | None, clip: M.Clip, clip_path: 
         row["parity"].update({"iou_mean": float(ious.mean()), "iou_min": float(ious.min())})
     result["rows"] = rows
 
+    result["summary"] = summary(variants, rows, runs, plan.threads)
     best_fps: dict[str, float] = {}
     for r in rows:
         best_fps[r["variant"]] = max(best_fps.get(r["variant"], 0.0), r["track"]["fps"])
@@ -287,6 +300,28 @@ def run_bench(onnx_dir: Path, checkpoint: Path | None, clip: M.Clip, clip_path: 
         log(f"soak: {soak_frames} frames ...")
         result["soak"] = M.soak(Tracker.from_export(onnx_dir), clip, soak_frames)
     return result
+
+
+def summary(variants: Sequence[Variant], rows: Sequence[dict], runs: Sequence, threads: Sequence[int]) -> dict:
+    """Each variant's track FPS per thread count as a ratio to onnx-fp32 at that count, its best-thread-count ratio,
+    and its tracker's per-frame IoU vs the onnx-fp32 tracker (the first thread count's): the figures issue 19
+    asks of every variant, from the rows already measured (interleaved, one run)."""
+    fps = {(v.name, v.threads): r["track"]["fps"] for v, r in zip(variants, rows, strict=True)}
+    base_i = next(i for i, v in enumerate(variants) if v.name == "onnx-fp32")
+    base_boxes = runs[base_i].first_target
+    out: dict = {"threads": list(threads), "baseline": "onnx-fp32", "variants": {}}
+    best_base = max(f for (n, _), f in fps.items() if n == "onnx-fp32")
+    for i, v in enumerate(variants):
+        entry = out["variants"].setdefault(v.name, {"fps": {}, "ratio": {}, "iou_mean": None, "iou_min": None})
+        entry["fps"][str(v.threads)] = fps[(v.name, v.threads)]
+        if ("onnx-fp32", v.threads) in fps:
+            entry["ratio"][str(v.threads)] = fps[(v.name, v.threads)] / fps[("onnx-fp32", v.threads)]
+        entry["best_ratio"] = max(entry["fps"].values()) / best_base
+        if v.name != "onnx-fp32" and entry["iou_mean"] is None:
+            boxes = runs[i].first_target
+            ious = iou(boxes, base_boxes[: len(boxes)])
+            entry["iou_mean"], entry["iou_min"] = float(ious.mean()), float(ious.min())
+    return out
 
 
 def parse_threads(text: str) -> tuple[int, ...]:
@@ -307,6 +342,9 @@ def parse_threads(text: str) -> tuple[int, ...]:
               "ettrack.runtime.data.BUNDLED_CLIP). Without a ground-truth file beside it, give --bbox.")
 @click.option("--bbox", metavar="x,y,w,h", help="First frame's box (default: the clip's ground truth, first row).")
 @click.option("--quick", is_flag=True, help="Short mode for CI: fewer repeats, frames and batch sizes.")
+@click.option("--clip-frames", type=click.IntRange(min=0), default=None,
+              help="Track this many frames of the clip (0: all); default 16 with --quick, else all. With --quick 0 "
+                   "gives every variant's speed and IoU on a whole clip in minutes.")
 @click.option("--json", "json_path", type=click.Path(path_type=Path), help="Write every figure here.")
 @click.option("--markdown", "md_path", type=click.Path(path_type=Path), help="Write the table here too.")
 @mkdirs_option
@@ -324,6 +362,7 @@ def parse_threads(text: str) -> tuple[int, ...]:
                    "offer).")
 @verify_option
 def main(onnx_dir: Path, checkpoint: Path | None, clip: Path | None, bbox: str | None, quick: bool,
+         clip_frames: int | None,
          json_path: Path | None, md_path: Path | None, mkdirs: bool, soak_frames: int | None, threads_csv: str,
          peer_specs: tuple[str, ...], backends: tuple[str, ...], precisions: tuple[str, ...], no_verify: bool) -> None:
     """Benchmark PyTorch vs the ONNX variants: parity and speed, side by side."""
@@ -334,6 +373,8 @@ def main(onnx_dir: Path, checkpoint: Path | None, clip: Path | None, bbox: str |
             raise InputError(f"checkpoint not found: {checkpoint}")
         plan = dataclasses.replace(Plan.quick() if quick else Plan.full(), threads=parse_threads(threads_csv),
                                    backends=backends, precisions=precisions, verify=not no_verify)
+        if clip_frames is not None:
+            plan = dataclasses.replace(plan, clip_frames=clip_frames or None)
         load_manifest(onnx_dir)  # a bad export folder is reported before the clip is decoded
         clip_path = clip or BUNDLED_CLIP
         loaded = M.load_clip(clip_path, parse_box(bbox) if bbox else None, max_frames=plan.clip_frames)

@@ -83,7 +83,47 @@ def candidates() -> dict[str, Any]:
         "default_percentile": replace(d, method="percentile"),
         "default_entropy": replace(d, method="entropy"),
         "default_int8_template": replace(d, quantize_template=True),
+        **full_int8_candidates(),
     }
+
+
+def full_int8_candidates() -> dict[str, Any]:
+    """Issue 19's candidates: convs int8 as QLinear chains, the activation choices, and one group at a time.
+
+    ``full_*``: every conv, MatMul and the element-wise chain between them (Add, Mul, Sigmoid, Relu, Clip) int8,
+    so onnxruntime fuses QLinearConv -> QLinearSigmoid / QLinearMul -> QLinearAdd without a float round trip;
+    ``pw_*``: pointwise convs and MatMuls only (depthwise convs float); ``only_*``: the default's MatMuls plus one
+    conv group int8 (the sensitivity of each group). All pre-processed (quant_pre_process) and smoothed.
+    """
+    from ettrack.export.int8 import FULL_CONFIG, QuantConfig
+
+    chain = ("Conv", "MatMul", "Add", "Mul", "Relu", "Clip", "Sigmoid")
+    keep = ("attention", "correlation")
+    full = QuantConfig(op_types=chain, float_outputs=(), preprocess=True, float_groups=keep)
+    pw = QuantConfig(op_types=("Conv", "MatMul", "Relu", "Clip"), preprocess=True,
+                     float_groups=keep + ("depthwise", "exemplar_dw"))
+    mm = ("feedforward", "dynamic_pw")
+    out: dict[str, Any] = {
+        "full_qlinear": full,
+        "full_qlinear_float_exemplar_dw": replace(full, float_groups=keep + ("exemplar_dw",)),
+        "full_qlinear_float_dw": replace(full, float_groups=keep + ("exemplar_dw", "depthwise")),
+        "full_qlinear_s8_symmetric": replace(full, activation_type="int8", activation_symmetric=True),
+        "full_qlinear_reduce_range": replace(full, reduce_range=True),
+        "int8_full": FULL_CONFIG,
+        "pw_matmul": pw,
+        "pw_matmul_add": replace(pw, op_types=pw.op_types + ("Add",)),
+        "pw_matmul_qlinear": replace(pw, float_outputs=()),
+        "pw_matmul_reduce_range": replace(pw, reduce_range=True),
+        "pw_matmul_s8": replace(pw, activation_type="int8"),
+        "pw_matmul_u8_symmetric": replace(pw, activation_symmetric=True),
+        "pw_matmul_percentile": replace(pw, method="percentile"),
+        "pw_matmul_entropy": replace(pw, method="entropy"),
+        "pw_matmul_keep_stem_heads_se": replace(pw, float_groups=pw.float_groups + ("stem", "heads", "se")),
+    }
+    for group in ("stem", "backbone", "se", "branch_convs", "heads", "pw_expand", "pw_project"):
+        out[f"only_{group}"] = replace(pw, int8_groups=mm + (group,))
+    out["only_pw_expand_project"] = replace(pw, int8_groups=mm + ("pw_expand", "pw_project"))
+    return out
 
 
 class NoisyBackend:

@@ -1,4 +1,4 @@
-"""``ettrack-export [CKPT] OUTDIR [--int8 [--calibration SPEC]...] [--verify-backend openvino]``.
+"""``ettrack-export [CKPT] OUTDIR [--int8] [--int8-full] [--calibration SPEC]... [--verify-backend openvino]``.
 
 Without CKPT the embedded default is exported: ettrack's demo weights
 (``ettrack.model.DEMO_WEIGHTS``, trained on synthetic data by ``make train-demo``),
@@ -42,18 +42,25 @@ def require_export_extra() -> None:
 @click.option("--int8", "int8", is_flag=True,
               help="Also write the int8 variant (onnxruntime static quantization, QDQ, calibrated on real clips); "
                    "ettrack-track --precision int8 runs it.")
+@click.option("--int8-full", "int8_full", is_flag=True,
+              help="Also write the full-int8 variant (convs and MatMuls int8, onnxruntime QLinear ops; docs/int8.md), "
+                   "calibrated like --int8; ettrack-track --precision int8_full runs it.")
 @click.option("--calibration", "calibration", multiple=True, metavar="SPEC",
-              help="Calibration clip for --int8 (repeatable): a sequence folder (img/ + groundtruth_rect.txt or "
+              help="Calibration clip for --int8 / --int8-full (repeatable): a sequence folder (img/ + groundtruth_rect.txt or "
                    "groundtruth.txt), or PATH@x,y,w,h for a video or image folder and the first frame's box. "
                    "Default: the clip bundled with ettrack (ettrack.runtime.data.BUNDLED_CLIP), from any folder.")
+@click.option("--int8-check", "int8_check", multiple=True, metavar="SPEC",
+              help="With --int8 / --int8-full: also track this clip (same syntax as --calibration; repeatable) with "
+                   "each variant's tracker and the fp32 one and record their IoU in the manifest "
+                   "(tracking_held_out): agreement on clips the calibration never saw.")
 @click.option("--calibration-frames", type=click.IntRange(min=2), default=None,
               help="Track at most this many frames of each calibration clip (default: all).")
 @click.option("--verify-backend", "verify_backends", multiple=True, type=click.Choice(BACKENDS),
               help="Then check every precision this backend offers here (openvino: fp32, bf16 where the CPU has "
                    "native bf16, int8 with --int8) against onnxruntime fp32 and record the figures in the manifest, "
                    "as the first load would (repeatable).")
-def main(paths: tuple[Path, ...], no_verify: bool, color: str, int8: bool,
-         calibration: tuple[str, ...], calibration_frames: int | None, verify_backends: tuple[str, ...]) -> None:
+def main(paths: tuple[Path, ...], no_verify: bool, color: str, int8: bool, int8_full: bool,
+         calibration: tuple[str, ...], int8_check: tuple[str, ...], calibration_frames: int | None, verify_backends: tuple[str, ...]) -> None:
     """Export an E.T.Track checkpoint to template.onnx + search.onnx + manifest.json in OUT_DIR.
 
     Without CHECKPOINT, exports the demo weights shipped with ettrack (trained on
@@ -81,24 +88,33 @@ def main(paths: tuple[Path, ...], no_verify: bool, color: str, int8: bool,
 
             import_openvino()
         sources = None
-        if calibration and not int8:
-            raise ExportError("--calibration is only used with --int8")
-        if int8:
+        if calibration and not (int8 or int8_full):
+            raise ExportError("--calibration is only used with --int8 or --int8-full")
+        if int8_check and not (int8 or int8_full):
+            raise ExportError("--int8-check is only used with --int8 or --int8-full")
+        if int8 or int8_full:
             from .int8 import CalibrationSource, default_calibration_sources
 
             # Checked before the fp32 export, so a bad clip fails in a second, not after it.
             sources = ([CalibrationSource.parse(s, calibration_frames) for s in calibration] if calibration
                        else [CalibrationSource(s.path, s.box, calibration_frames) for s in default_calibration_sources()])
-            for s in sources:
+            checks = [CalibrationSource.parse(s) for s in int8_check]
+            for s in [*sources, *checks]:
                 s.open()[0].close()
         manifest = run_export(config)
+        variants: dict[str, dict] = {}
         if sources is not None:
-            from .int8 import add_int8_variant
+            from .int8 import DEFAULT_CONFIG, FULL_CONFIG, INT8, INT8_FULL, add_int8_variant
 
-            try:
-                variant = add_int8_variant(out_dir, sources)
-            except EttrackError as e:
-                raise ExportError(f"int8 variant not added ({e}); the fp32 export in {out_dir} is complete") from None
+            for name, quant, wanted in ((INT8, DEFAULT_CONFIG, int8), (INT8_FULL, FULL_CONFIG, int8_full)):
+                if not wanted:
+                    continue
+                try:
+                    variants[name] = add_int8_variant(out_dir, sources, quant, name=name, check_sources=checks)
+                except EttrackError as e:
+                    done = "".join(f" and its {v} variant" for v in variants)
+                    raise ExportError(f"{name} variant not added ({e}); the fp32 export in {out_dir}{done} is "
+                                      "complete") from None
         checked = [verify_backend(out_dir, name, precision) for name in dict.fromkeys(verify_backends)
                    for precision in BACKEND_PRECISIONS[name] if (name, precision) != REFERENCE]
     except EttrackError as e:
@@ -107,9 +123,9 @@ def main(paths: tuple[Path, ...], no_verify: bool, color: str, int8: bool,
     parity = manifest["parity"]
     figure = "skipped" if parity.get("skipped") else f"max abs {parity['max_abs']:.3g}"
     line = f"exported to {out_dir} (parity {figure})"
-    if sources is not None:
+    for name, variant in variants.items():
         p = variant["parity"]
-        line += f"; int8 variant: cls max abs {p['cls_max_abs']:.3g}, reg max abs {p['reg_max_abs']:.3g} vs fp32"
+        line += f"; {name} variant: cls max abs {p['cls_max_abs']:.3g}, reg max abs {p['reg_max_abs']:.3g} vs fp32"
     click.echo(line)
     for text in checked:
         click.echo(text)
@@ -131,8 +147,11 @@ def verify_backend(out_dir: Path, backend: str, precision: str) -> str:
     from .exporter import ExportError
 
     key = f"{backend}/{precision}"
-    if precision == "int8" and "int8" not in load_manifest(out_dir, verify_files=False).variants:
-        return f"{key}: not checked: the export has no int8 variant (--int8 adds it)"
+    if precision not in ("fp32", "bf16") and precision not in load_manifest(out_dir, verify_files=False).variants:
+        from ettrack.runtime.manifest import VARIANT_FLAGS
+
+        flag = VARIANT_FLAGS.get(precision)
+        return f"{key}: not checked: the export has no {precision} variant" + (f" ({flag} adds it)" if flag else "")
     try:
         loaded = load_backend(out_dir, backend, precision, verify=False)
     except BackendUnavailableError as e:

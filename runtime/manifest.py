@@ -28,7 +28,8 @@ from ettrack.common.errors import ModelFileError
 from ettrack.common.params import TrackerParams
 from ettrack.common.util import sha256_file, write_atomic
 
-__all__ = ["EXPORT_ID_KEY", "FORMAT_VERSION", "GRAPH_ROLE_KEY", "MANIFEST_NAME", "TRACKER_RULES", "GraphSpec",
+__all__ = ["EXPORT_ID_KEY", "FORMAT_VERSION", "GRAPH_ROLE_KEY", "MANIFEST_NAME", "TRACKER_RULES", "VARIANT_FLAGS",
+           "VARIANT_FORMATS", "FileRef", "GraphSpec",
            "Manifest", "TensorSpec", "ValueRule", "check_graph_io", "check_score_side", "declared_side",
            "load_manifest", "write_manifest"]
 
@@ -37,6 +38,8 @@ FORMAT_VERSION = 1
 # Key of the ONNX metadata entry that ties template.onnx and search.onnx to one export.
 EXPORT_ID_KEY = "ettrack.export_id"
 GRAPH_ROLE_KEY = "ettrack.graph"
+#: The ettrack-export flag that adds each variant ettrack builds (named in the error for a missing variant).
+VARIANT_FLAGS = {"int8": "--int8", "int8_full": "--int8-full"}
 # Exports made by ettrack 0.1 stored the tracker's sizes under the authors' names.
 LEGACY_PARAM_NAMES = {"exemplar_size": "template_size", "instance_size": "search_size",
                       "small_instance_size": "small_search_size"}
@@ -97,11 +100,31 @@ class TensorSpec:
 
 
 @dataclass(frozen=True)
+class FileRef:
+    """A file of an export folder and its checksum (a graph's separate weights: an OpenVINO IR's ``.bin``)."""
+
+    file: str
+    sha256: str
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "FileRef":
+        if not isinstance(d["file"], str) or not isinstance(d["sha256"], str):
+            raise TypeError(f"file and sha256 must be strings, got {d!r}")
+        return cls(d["file"], d["sha256"])
+
+    def to_dict(self) -> dict[str, str]:
+        return {"file": self.file, "sha256": self.sha256}
+
+
+@dataclass(frozen=True)
 class GraphSpec:
+    """One graph file: its checksum, its tensors, and (``weights``) a separate weights file where it has one."""
+
     file: str
     sha256: str
     inputs: tuple[TensorSpec, ...]
     outputs: tuple[TensorSpec, ...]
+    weights: FileRef | None = None
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "GraphSpec":
@@ -110,15 +133,27 @@ class GraphSpec:
             d["sha256"],
             tuple(TensorSpec.from_dict(t) for t in d["inputs"]),
             tuple(TensorSpec.from_dict(t) for t in d["outputs"]),
+            FileRef.from_dict(d["weights"]) if d.get("weights") is not None else None,
         )
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out = {
             "file": self.file,
             "sha256": self.sha256,
             "inputs": [t.to_dict() for t in self.inputs],
             "outputs": [t.to_dict() for t in self.outputs],
         }
+        if self.weights is not None:
+            out["weights"] = self.weights.to_dict()
+        return out
+
+    def files(self) -> tuple[FileRef, ...]:
+        """Every file this graph is read from, with its checksum: the graph, then its weights if separate."""
+        return (FileRef(self.file, self.sha256),) + ((self.weights,) if self.weights is not None else ())
+
+
+#: The formats a variant's graphs may be stored in (``variants.<name>.format``; absent: ONNX).
+VARIANT_FORMATS = ("onnx", "openvino-ir")
 
 
 @dataclass(frozen=True)
@@ -150,9 +185,17 @@ class Manifest:
         if precision not in self.variants:
             raise ModelFileError(
                 f"this export has no {precision!r} graphs (available: {', '.join(sorted(self.variants))}); "
-                "ettrack-export --int8 adds the int8 variant"
+                f"ettrack-export {VARIANT_FLAGS.get(precision, '--int8')} adds the {precision} variant"
             )
         return self.variants[precision]
+
+    def variant_entry(self, name: str) -> dict[str, Any]:
+        """The manifest's record of variant ``name`` (``{}`` for fp32, the top-level graphs)."""
+        return {} if name == "fp32" else dict(self.raw.get("variants", {}).get(name, {}))
+
+    def format_of(self, name: str) -> str:
+        """The format variant ``name``'s graphs are stored in: ``"onnx"`` unless its entry says otherwise."""
+        return str(self.variant_entry(name).get("format", "onnx"))
 
 
 # -- the graphs' declared shapes -------------------------------------------------------------------
@@ -363,6 +406,11 @@ def load_manifest(onnx_dir: str | Path, verify_files: bool = True, precision: st
         )
         manifest.variants["fp32"] = (manifest.template, manifest.search)
         for name, v in raw.get("variants", {}).items():
+            if name == "fp32":
+                raise ModelFileError(f"{path}: variants.fp32 is not allowed (the fp32 graphs are the top-level graphs)")
+            if v.get("format", "onnx") not in VARIANT_FORMATS:
+                raise ModelFileError(f"{path}: variants.{name}.format = {json.dumps(v.get('format'))} is not allowed "
+                                     f"(allowed: {', '.join(VARIANT_FORMATS)})")
             manifest.variants[name] = (GraphSpec.from_dict(v["template"]), GraphSpec.from_dict(v["search"]))
     except (KeyError, TypeError, ValueError, AttributeError, IndexError) as e:
         raise ModelFileError(f"manifest {path} is missing or has a malformed entry: {e!r}") from None
@@ -374,14 +422,17 @@ def load_manifest(onnx_dir: str | Path, verify_files: bool = True, precision: st
         raise ModelFileError(f"manifest {path} has a malformed graph shape: {e!r}") from None
     if verify_files:
         for role, spec in zip(("template", "search"), manifest.graphs_for(precision), strict=True):
-            f = onnx_dir / spec.file
-            if not f.is_file():
-                raise ModelFileError(f"{role} graph missing: {f}")
-            if sha256_file(f) != spec.sha256:
-                raise ModelFileError(
-                    f"{role} graph {f} does not match the manifest (sha256 differs): "
-                    "the file was changed or comes from another export"
-                )
+            for ref in spec.files():
+                f = onnx_dir / ref.file
+                if Path(ref.file).name != ref.file:
+                    raise ModelFileError(f"{path}: {role} file {ref.file!r} is not a file name inside the export folder")
+                if not f.is_file():
+                    raise ModelFileError(f"{role} graph missing: {f}")
+                if sha256_file(f) != ref.sha256:
+                    raise ModelFileError(
+                        f"{role} graph {f} does not match the manifest (sha256 differs): "
+                        "the file was changed or comes from another export"
+                    )
     return manifest
 
 

@@ -118,6 +118,9 @@ class GraphPair:
         onnx_dir = Path(onnx_dir)
         manifest = load_manifest(onnx_dir, precision=precision)
         t_spec, s_spec = manifest.graphs_for(precision)
+        if manifest.format_of(precision) != "onnx":
+            raise ModelFileError(f"the {precision} variant of {onnx_dir} is stored as {manifest.format_of(precision)}, "
+                                 "which onnxruntime cannot run: use --backend openvino")
         options = (config or SessionConfig()).options()
         t = _open(onnx_dir / t_spec.file, t_spec, "template", options, manifest.export_id)
         s = _open(onnx_dir / s_spec.file, s_spec, "search", options, manifest.export_id)
@@ -151,10 +154,12 @@ class GraphPair:
         return cls_, reg
 
 
-#: The runtimes that can run an export's graphs, and the precisions each offers.
+#: The runtimes that can run an export's graphs, and the precisions each offers. A precision other than fp32
+#: and bf16 is a variant of the export (its manifest's ``variants.<name>``): ``int8`` (MatMuls int8),
+#: ``int8_full`` (convs and MatMuls int8 as QLinear ops; docs/int8.md).
 BACKENDS = ("onnxruntime", "openvino")
-PRECISIONS = ("fp32", "bf16", "int8")
-BACKEND_PRECISIONS = {"onnxruntime": ("fp32", "int8"), "openvino": ("fp32", "bf16", "int8")}
+PRECISIONS = ("fp32", "bf16", "int8", "int8_full")
+BACKEND_PRECISIONS = {"onnxruntime": ("fp32", "int8", "int8_full"), "openvino": ("fp32", "bf16", "int8")}
 OPENVINO_EXTRA = "pip install 'ettrack[openvino]'"
 
 
@@ -169,7 +174,7 @@ def load_backend(
 ) -> Backend:
     """The one way to open an export by backend and precision names: what ``Tracker(backend=...)`` and the CLIs use.
 
-    ``onnxruntime`` (the base install) runs fp32 and int8 (:meth:`GraphPair.load`);
+    ``onnxruntime`` (the base install) runs fp32, int8 and int8_full (:meth:`GraphPair.load`);
     ``openvino`` (``pip install 'ettrack[openvino]'``, imported only here)
     fp32, bf16 and int8 (:meth:`~.openvino_backend.OpenVINOBackend.load`).
     ``threads`` (or ``session.threads``, never two different counts: an
@@ -188,10 +193,11 @@ def load_backend(
     if precision not in PRECISIONS:
         raise InputError(f"unknown precision {precision!r}: choose from {', '.join(PRECISIONS)}")
     if precision not in BACKEND_PRECISIONS[backend]:
-        # OpenVINO offers every precision: only onnxruntime lacks one (bf16)
+        others = [b for b in BACKENDS if precision in BACKEND_PRECISIONS[b]]
+        where = ", ".join(f"--backend {b}" + (f" ({OPENVINO_EXTRA})" if b == "openvino" else "") for b in others)
         raise InputError(
             f"the {backend} backend has no {precision} precision (it runs {', '.join(BACKEND_PRECISIONS[backend])}): "
-            f"{precision} is offered by --backend openvino ({OPENVINO_EXTRA})"
+            f"{precision} is offered by {where}"
         )
     if session is not None:
         if threads is not None and session.threads is not None and threads != session.threads:

@@ -24,7 +24,7 @@ from ettrack.runtime.loop import read_image_files, track_clip, track_lockstep
 from ettrack.runtime.session import GraphPair
 from ettrack.runtime.tracker import Tracker
 
-from .bounds import FP32_IOU_MIN
+from .bounds import F64_SUM_REL, FP32_IOU_MIN
 from .conftest import SHARED, export_copy
 
 # ONNX fp32 vs PyTorch parity is held to the project's one bound, FP32_BOUND (ettrack.common.parity: 1e-4 in the
@@ -311,3 +311,49 @@ def test_bench_peers_when_available(demo_export, bundled_clip, tmp_path):
     for name in ("nanotrack", "vittrack"):
         assert data["peers"][name]["fps"] > 0
         _check_spread(data["peers"][name])
+
+
+def test_op_profile_kinds_and_trace_reading():
+    """The kinds the profile sums (pure functions): a depthwise conv label is its own kind, the trace's warm-up runs
+    are left out by its model_run events, kernel times are read per op type."""
+    from ettrack.bench.op_profile import kind_of, last_runs, ort_trace_ops
+
+    assert kind_of("QLinearConv") == "int8 conv" and kind_of("QLinearConv (depthwise)") == "int8 depthwise conv"
+    assert kind_of("Conv (depthwise)") == "fp32 depthwise conv" and kind_of("MatMulIntegerToFloat") == "int8 MatMul"
+    assert kind_of("QuantizeLinear") == "Q/DQ" and kind_of("QuickGelu") == "element-wise"
+    assert kind_of("QLinearAdd") == "int8 element-wise" and kind_of("SomethingNew") == "other"
+    trace = [{"cat": "Session", "name": "model_run", "ts": 0}, {"cat": "Node", "name": "a_kernel_time", "ts": 1,
+                                                                  "dur": 50, "args": {"op_name": "Conv"}},
+             {"cat": "Session", "name": "model_run", "ts": 10}, {"cat": "Node", "name": "a_kernel_time", "ts": 11,
+                                                                   "dur": 7, "args": {"op_name": "Conv"}},
+             {"cat": "Node", "name": "b_kernel_time", "ts": 12, "dur": 3, "args": {"op_name": "Conv"}},
+             {"cat": "Node", "name": "b_fence_before", "ts": 12, "dur": 99, "args": {"op_name": "Conv"}}]
+    kept = last_runs(trace, 1)
+    assert ort_trace_ops(kept) == ({"Conv": 10.0}, {"Conv": 2})
+    assert ort_trace_ops(kept, frozenset({"b"})) == ({"Conv": 7.0, "Conv (depthwise)": 3.0},
+                                                     {"Conv": 1, "Conv (depthwise)": 1})
+    with pytest.raises(ValueError, match="holds 2 runs, not 3"):
+        last_runs(trace, 3)
+
+
+def test_op_profile_of_every_onnxruntime_variant(demo_int8_export, tmp_path):
+    """``python -m ettrack.bench.op_profile``: the search and template graphs of fp32 and int8 profiled (1 thread,
+    2 runs), JSON and markdown written; every kernel of a run is in the sums (the node count is the optimized
+    graph's, read off the trace), and the int8 graph's MatMuls are int8 kernels."""
+    from ettrack.bench.op_profile import main
+
+    assert main([str(demo_int8_export), "--out", str(tmp_path / "p"), "--threads", "1", "--runs", "2",
+                 "--no-openvino"]) == 0
+    data = json.loads((tmp_path / "p" / "op_profile.json").read_text())
+    rows = {(p["variant"], p["graph"]): p for p in data["profiles"]}
+    assert set(rows) == {(v, g) for v in ("fp32", "int8") for g in ("template", "search")}
+    for p in rows.values():
+        assert p["threads"] == 1 and p["runs"] == 2 and p["total_kernel_ms"] > 0 and p["wall"]["n"] == 2
+        # the same float64 terms summed in another order (F64_SUM_REL)
+        assert sum(p["kinds_ms"].values()) == pytest.approx(p["total_kernel_ms"], rel=F64_SUM_REL)
+    assert rows[("int8", "search")]["kinds_ms"].get("int8 MatMul", 0) > 0
+    assert "int8 MatMul" not in rows[("fp32", "search")]["kinds_ms"]
+    assert rows[("fp32", "search")]["kinds_ms"].get("fp32 depthwise conv", 0) > 0
+    md = (tmp_path / "p" / "op_profile.md").read_text()
+    assert "### search graph (N=1, S=256), 1 thread" in md and "| onnx-int8 |" in md
+    assert main([str(tmp_path / "missing"), "--out", str(tmp_path / "q"), "--no-openvino"]) == 2

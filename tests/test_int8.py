@@ -428,3 +428,97 @@ print(json.dumps(entry))
     assert entry["search"] == shared["search"]  # sha256 included: the same graph
     assert entry["parity"] == shared["parity"] and entry["tracking"] == shared["tracking"]
     Tracker.from_export(copy, precision="int8", verify=False)
+
+
+#: int8_full against fp32, as INT8_RELATIVE_BOUND but for the full-int8 graph: every conv output, residual Add and
+#: Swish (Sigmoid, Mul) output on the path to the heads is a per-tensor uint8 tensor too, ~250 roundings of up to
+#: range / 510 (~0.2%) each instead of ~40; in quadrature sqrt(250) * 0.2% ~ 3.2%, and the worst of ~1000 outputs
+#: per crop at ~3.5 sigma: ~11% of the range. 0.3 leaves ~2.7x over that; measured (demo weights, bundled clip,
+#: Intel Xeon, 60 calibration frames, 23 held-out crops): cls 0.54 of 7.4 (7.3%), reg 12.0 of 109 px (11%). A graph
+#: quantized wrong (a range from another tensor, a float node quantized twice) is off by the whole scale.
+INT8_FULL_RELATIVE_BOUND = 0.3
+#: int8_full's one-step IoU, derived as STEP_MEAN_IOU_MIN: its mean reg error (1.74 search px measured, 8x int8's)
+#: moves each side of the 44 x 36 box by ~1.1 frame px, 1 - IoU ~ 4 * 1.1 / 40 ~ 0.11: ~0.89 if every error fell on
+#: the chosen peak; 0.75 leaves 2.3x on that shortfall. Measured 0.973 (60 calibration frames, the bundled clip).
+#: The free-running figure is held to FREE_MEAN_IOU_MIN (the same object): measured 0.945.
+INT8_FULL_STEP_MEAN_IOU_MIN = 0.75
+
+
+@pytest.fixture(scope="module")
+def int8_full_export(demo_int8_export, bundled_clip, tmp_path_factory):
+    """The session's int8 export with the full-int8 variant added beside it, as ``ettrack-export --int8-full`` adds it
+    (same clip and frames as the session's int8 variant); built once for this module."""
+    from ettrack.export.int8 import FULL_CONFIG, INT8_FULL
+
+    out = export_copy(demo_int8_export, tmp_path_factory.mktemp("int8_full") / "export")
+    entry = add_int8_variant(out, [CalibrationSource(bundled_clip, max_frames=INT8_CALIBRATION_FRAMES)], FULL_CONFIG,
+                             name=INT8_FULL, progress=lambda _m: None)
+    return out, entry
+
+
+def test_int8_full_variant_in_manifest_beside_int8(int8_full_export, demo_int8_export):
+    out, entry = int8_full_export
+    raw = json.loads((out / "manifest.json").read_text())
+    assert raw["variants"]["int8_full"] == entry and entry["precision"] == "int8_full" and entry["format"] == "onnx"
+    assert entry["search"]["file"] == "search.int8_full.onnx" and entry["template"] == raw["graphs"]["template"]
+    # the int8 variant is left as it was, and both load
+    assert raw["variants"]["int8"] == json.loads((demo_int8_export / "manifest.json").read_text())["variants"]["int8"]
+    for key in ("inputs", "outputs"):
+        assert entry["search"][key] == raw["graphs"]["search"][key]
+    q = entry["quantization"]
+    assert "Conv" in q["quantized_op_types"] and q["config"]["preprocess"] is True
+    assert set(entry["calibration"]["float_node_groups"]) == {"exemplar_dw", "attention", "correlation"}
+    parity = entry["parity"]
+    assert parity["finite"] and parity["crops"] == "held-out"
+    for name in ("cls", "reg"):
+        assert 0 < parity[f"{name}_max_abs"] <= INT8_FULL_RELATIVE_BOUND * parity[f"{name}_fp32_max_abs_value"], parity
+    tracking = entry["tracking"]
+    assert tracking["step_mean_iou"] >= INT8_FULL_STEP_MEAN_IOU_MIN and tracking["mean_iou"] >= FREE_MEAN_IOU_MIN, tracking
+    GraphPair.load(out, precision="int8")
+
+
+def test_int8_full_runs_its_convs_as_qlinear_ops(int8_full_export, tmp_path):
+    """onnxruntime's optimized int8_full graph: the quantized pointwise convs fused into QLinearConv (no
+    DequantizeLinear -> Conv -> QuantizeLinear left), its MatMuls integer; the int8 graph has no integer conv."""
+    import onnxruntime as ort
+
+    from ettrack.runtime.session import SessionConfig
+
+    out, _ = int8_full_export
+
+    def optimized_ops(name: str) -> dict[str, int]:
+        options = SessionConfig(threads=1).options()
+        options.optimized_model_filepath = str(tmp_path / f"{name}.opt.onnx")
+        ort.InferenceSession(str(out / name), options, providers=["CPUExecutionProvider"])
+        model = onnx.load(tmp_path / f"{name}.opt.onnx")
+        producer = {o: n.op_type for n in model.graph.node for o in n.output}
+        consumers: dict[str, list[str]] = {}
+        for n in model.graph.node:
+            for i in n.input:
+                consumers.setdefault(i, []).append(n.op_type)
+        unfused = sum(1 for n in model.graph.node if n.op_type == "Conv" and producer.get(n.input[0]) == "DequantizeLinear"
+                      and "QuantizeLinear" in consumers.get(n.output[0], []))
+        counts: dict[str, int] = {"unfused_qdq_conv": unfused}
+        for n in model.graph.node:
+            counts[n.op_type] = counts.get(n.op_type, 0) + 1
+        return counts
+
+    full, int8 = optimized_ops("search.int8_full.onnx"), optimized_ops("search.int8.onnx")
+    pw = len(node_groups(onnx.load(out / "search.onnx"))["pw_expand"])
+    assert full.get("QLinearConv", 0) >= pw and full["unfused_qdq_conv"] == 0, full
+    assert full.get("MatMulIntegerToFloat", 0) + full.get("QLinearMatMul", 0) >= 30, full
+    assert "QLinearConv" not in int8 and int8.get("MatMulIntegerToFloat", 0) >= 30, int8
+
+
+def test_track_cli_int8_full(int8_full_export, demo_int8_export, bundled_clip, tmp_path):
+    """``ettrack-track --precision int8_full`` loads and runs the variant (its first-use check included); an export
+    without it says which flag adds it."""
+    out = export_copy(int8_full_export[0], tmp_path / "e")
+    boxes = tmp_path / "boxes.txt"
+    r = _cli(track_main, ["--onnx", out, bundled_clip, "--precision", "int8_full", "--max-frames", 6,
+                          "--output", boxes, "--no-progress"])
+    assert r.exit_code == 0, r.output
+    assert len(boxes.read_text().splitlines()) == 6
+    r = _cli(track_main, ["--onnx", demo_int8_export, bundled_clip, "--precision", "int8_full", "--no-progress"])
+    assert r.exit_code == 2 and "Traceback" not in r.output
+    assert "no 'int8_full' graphs" in r.output and "ettrack-export --int8-full" in r.output

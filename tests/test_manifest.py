@@ -141,3 +141,52 @@ def test_score_side_mismatch_names_the_sizes(demo_export):
     check_score_side("search.onnx", m, 256, (16, 16))
     with pytest.raises(ModelFileError, match=r"gives a 17x17 score map for search size 256.*16x16 grid"):
         check_score_side("search.onnx", m, 256, 17)
+
+
+def _ir_variant(folder: Path, name: str = "ov_int8", fmt: str = "openvino-ir") -> dict:
+    """A variant entry as an OpenVINO IR variant records it: per graph an .xml (``file``) and its .bin (``weights``),
+    each with its sha256; the tensor specs are the fp32 graphs'. The files' bytes are not read as a model here: the
+    manifest's part is the record and the checksums (the OpenVINO backend reads the model)."""
+    from ettrack.common.util import sha256_file
+
+    raw = json.loads((folder / "manifest.json").read_text())
+    entry: dict = {"precision": name, "format": fmt, "quantization": {"tool": "nncf (test entry)"}}
+    for role in ("template", "search"):
+        xml, binary = folder / f"{role}.{name}.xml", folder / f"{role}.{name}.bin"
+        xml.write_text(f"<net name='{role}'/>\n")
+        binary.write_bytes(bytes(range(256)) * 4)
+        entry[role] = {**raw["graphs"][role], "file": xml.name, "sha256": sha256_file(xml),
+                       "weights": {"file": binary.name, "sha256": sha256_file(binary)}}
+    raw.setdefault("variants", {})[name] = entry
+    (folder / "manifest.json").write_text(json.dumps(raw, indent=2))
+    return entry
+
+
+def test_a_variant_may_be_an_openvino_ir_with_weights_files(demo_export, tmp_path):
+    """Any variant name with template + search graph specs loads; ``format`` and each graph's ``weights`` file
+    (checksummed like the graph) are kept; onnxruntime refuses to run a non-ONNX variant with one line."""
+    folder = export_copy(demo_export, tmp_path / "export")
+    entry = _ir_variant(folder)
+    m = load_manifest(folder, precision="ov_int8")
+    t, s = m.graphs_for("ov_int8")
+    assert s.weights is not None and s.weights.file == "search.ov_int8.bin" and s.to_dict() == entry["search"]
+    assert [f.file for f in t.files()] == ["template.ov_int8.xml", "template.ov_int8.bin"]
+    assert m.format_of("ov_int8") == "openvino-ir" and m.format_of("fp32") == "onnx"
+    assert m.variant_entry("ov_int8")["quantization"] == {"tool": "nncf (test entry)"}
+    with pytest.raises(ModelFileError, match="stored as openvino-ir, which onnxruntime cannot run"):
+        GraphPair.load(folder, precision="ov_int8")
+    (folder / "search.ov_int8.bin").write_bytes(b"changed")
+    with pytest.raises(ModelFileError, match=r"search\.ov_int8\.bin does not match the manifest \(sha256 differs\)"):
+        load_manifest(folder, precision="ov_int8")
+    load_manifest(folder)  # the fp32 graphs are not touched by a broken variant's files
+
+
+def test_a_variant_format_or_name_that_is_not_allowed_is_refused(demo_export, tmp_path):
+    folder = export_copy(demo_export, tmp_path / "export")
+    _ir_variant(folder, fmt="tflite")
+    with pytest.raises(ModelFileError, match=r'variants\.ov_int8\.format = "tflite" is not allowed'):
+        load_manifest(folder)
+    folder = export_copy(demo_export, tmp_path / "export2")
+    _ir_variant(folder, name="fp32", fmt="onnx")
+    with pytest.raises(ModelFileError, match="variants.fp32 is not allowed"):
+        load_manifest(folder)

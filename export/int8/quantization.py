@@ -29,8 +29,8 @@ from .calibration import CalibrationError, FeedReader, chunks_by_shape
 from .selection import NODE_GROUPS, node_groups
 
 __all__ = [
-    "ALL_QUANTIZABLE", "DEFAULT_CONFIG", "METHODS", "QuantConfig", "QuantizationError", "calibrate",
-    "prepare_graph", "preprocess", "quantize_graph", "smooth_matmul_inputs",
+    "ACTIVATION_TYPES", "ALL_QUANTIZABLE", "DEFAULT_CONFIG", "FULL_CONFIG", "METHODS", "QuantConfig",
+    "QuantizationError", "calibrate", "prepare_graph", "preprocess", "quantize_graph", "smooth_matmul_inputs",
 ]
 
 CALIBRATION_CHUNK = 8  # feeds per calibrator call (histogram calibrators keep every tensor of a chunk in memory)
@@ -45,6 +45,7 @@ METHODS = {
     "percentile": CalibrationMethod.Percentile,
     "entropy": CalibrationMethod.Entropy,
 }
+ACTIVATION_TYPES = {"uint8": QuantType.QUInt8, "int8": QuantType.QInt8}
 # Op types quantize_static would quantize by default in QDQ format (those present in these graphs).
 ALL_QUANTIZABLE = ("Conv", "MatMul", "Gemm", "Add", "Mul", "Relu", "Clip", "Sigmoid", "Softmax", "Reshape",
                    "Transpose", "Squeeze", "Slice", "Concat", "LayerNormalization", "BatchNormalization")
@@ -79,7 +80,12 @@ class QuantConfig:
     # its convs, measured slower than fp32, so it stays fp32 unless asked.
     quantize_template: bool = False
     template_op_types: tuple[str, ...] = ("Conv",)
+    # u8s8 saturation on CPUs without VNNI (AVX2's vpmaddubsw adds two u8*s8 products into an int16):
+    # onnxruntime's reduce_range (7-bit weights), or int8 activations; both measured in docs/int8.md
     reduce_range: bool = False
+    activation_type: str = "uint8"  # uint8 | int8 (per tensor)
+    activation_symmetric: bool = False  # zero point 0 (onnxruntime's extra_options ActivationSymmetric)
+    weight_symmetric: bool = True  # int8 weights, zero point 0 (WeightSymmetric; onnxruntime's default for int8)
 
     def for_template(self) -> QuantConfig:
         """The config applied to the template graph: its own op types, nothing smoothed or kept float."""
@@ -89,6 +95,9 @@ class QuantConfig:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"unknown calibration method {self.method!r} (choose from {', '.join(METHODS)})")
+        if self.activation_type not in ACTIVATION_TYPES:
+            raise ValueError(f"unknown activation type {self.activation_type!r} (choose from "
+                             f"{', '.join(ACTIVATION_TYPES)})")
         unknown = (set(self.float_groups) | set(self.int8_groups or ())) - set(NODE_GROUPS)
         if unknown:
             raise ValueError(f"unknown node groups {sorted(unknown)} (known: {', '.join(NODE_GROUPS)})")
@@ -97,6 +106,11 @@ class QuantConfig:
     def float_op_types(self) -> list[str]:
         """Op types of the graphs that quantize_static would quantize by default but this config keeps in float."""
         return [t for t in ALL_QUANTIZABLE if t not in self.op_types]
+
+    def describe_activations(self) -> str:
+        """The activations' quantization in words, as the manifest records it."""
+        kind = "symmetric" if self.activation_symmetric else "asymmetric"
+        return f"{self.activation_type}, {kind}, per tensor" + (", reduce_range" if self.reduce_range else "")
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -113,6 +127,15 @@ class QuantConfig:
 
 
 DEFAULT_CONFIG = QuantConfig()
+#: The full-int8 variant (``int8_full``): every conv and MatMul and the element-wise chain between them (the
+#: residual Adds, the Swish's Sigmoid and Mul, Relu / Clip folded into their producers' ranges) int8, so that
+#: onnxruntime runs QLinearConv -> QLinearSigmoid -> QLinearMul -> ... -> QLinearAdd chains without a float round
+#: trip; the exemplar depthwise conv (E outputs per channel: int8 measured slower than fp32), the exemplar
+#: attention and the correlation float, as for int8. quant_pre_process first (it folds the neck's BN and gives the
+#: quantizer the shapes). Measured on the Intel Xeon with AMX (docs/int8.md): no faster than DEFAULT_CONFIG and
+#: ~7x its reg error, so it is a variant beside int8, not the int8 variant.
+FULL_CONFIG = QuantConfig(op_types=("Conv", "MatMul", "Add", "Mul", "Relu", "Clip", "Sigmoid"), preprocess=True,
+                          float_groups=("attention", "correlation", "exemplar_dw"), float_outputs=())
 
 
 @contextlib.contextmanager
@@ -299,10 +322,13 @@ def quantize_graph(
             quantize_static(
                 str(model_path), str(dst), calibration_data_reader=None, quant_format=QuantFormat.QDQ,
                 op_types_to_quantize=list(config.op_types), per_channel=config.per_channel,
-                reduce_range=config.reduce_range, activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
+                reduce_range=config.reduce_range, activation_type=ACTIVATION_TYPES[config.activation_type],
+                weight_type=QuantType.QInt8,
                 nodes_to_exclude=excluded, nodes_to_quantize=only or None, calibrate_method=METHODS[config.method],
                 calibration_cache_path=str(cache_path),
-                extra_options={"OpTypesToExcludeOutputQuantization": list(config.float_outputs)},
+                extra_options={"OpTypesToExcludeOutputQuantization": list(config.float_outputs),
+                               "ActivationSymmetric": config.activation_symmetric,
+                               "WeightSymmetric": config.weight_symmetric},
             )
     except Exception as e:  # onnxruntime raises plain exceptions of many types
         raise QuantizationError(f"onnxruntime could not quantize {src.name}: {type(e).__name__}: {e}") from None

@@ -29,6 +29,8 @@ NODE_GROUPS = {
     "feedforward_in": "the feed-forward's first MatMul (linear1, reads the LayerNorm output): the SmoothQuant targets",
     "branch_convs": "the separable conv+BN+ReLU blocks at either end of both branches",
     "heads": "the final cls / reg prediction convs",
+    "pw_expand": "the backbone's pointwise expansion convs (1x1, followed by Swish: Sigmoid and Mul), SE excluded",
+    "pw_project": "the backbone's pointwise projection convs (1x1, no activation, into the residual Add), SE excluded",
 }
 
 
@@ -122,6 +124,19 @@ def node_groups(model: onnx.ModelProto) -> dict[str, list[str]]:
                     if c.op_type not in ("MatMul", "Mul", "Conv", "Gemm"):
                         todo.append(c)
         groups["attention"] |= found
+    inits = {i.name: tuple(i.dims) for i in model.graph.initializer}
+    for n in nodes:
+        if n.op_type != "Conv" or n.name not in groups["backbone"] or n.name in groups["se"]:
+            continue
+        kernel = next((tuple(a.ints) for a in n.attribute if a.name == "kernel_shape"), None)
+        kernel = kernel or inits.get(n.input[1], (0, 0, 0, 0))[2:]
+        if any(a.name == "group" and a.i > 1 for a in n.attribute) or tuple(kernel) != (1, 1):
+            continue
+        after = {c.op_type for c in consumers.get(n.output[0], [])}
+        if "Sigmoid" in after:
+            groups["pw_expand"].add(n.name)
+        elif "Add" in after:
+            groups["pw_project"].add(n.name)
     for n in nodes:
         in_layer = "ExemplarTransformer" in "".join(_classes(n)[1:2])
         if (in_layer and n.op_type == "MatMul" and n.name not in groups["attention"]

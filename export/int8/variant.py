@@ -1,4 +1,4 @@
-"""Variant bookkeeping: the manifest entry of the int8 variant, its staging folder, and installing it.
+"""Variant bookkeeping: an int8 variant's manifest entry (``int8``, ``int8_full``), its staging folder, installing it.
 
 A new variant is assembled in a staging folder inside the export (its graphs,
 links to the fp32 ones and a manifest naming it), opened there by the
@@ -27,43 +27,63 @@ from .calibration import CalibrationSet
 from .quantization import QuantConfig
 from .selection import NODE_GROUPS
 
-__all__ = ["INT8", "SEARCH_INT8_FILE", "TEMPLATE_INT8_FILE", "install_variant", "load_variant", "stage_variant",
-           "variant_entry"]
+__all__ = ["INT8", "INT8_FULL", "INT8_VARIANTS", "SEARCH_INT8_FILE", "TEMPLATE_INT8_FILE", "calibration_summary",
+           "install_variant",
+           "load_variant", "stage_variant", "variant_entry", "variant_files"]
 
 INT8 = "int8"
+#: The full-int8 variant: convs, MatMuls and the element-wise chain between them as QLinear ops (docs/int8.md).
+INT8_FULL = "int8_full"
+INT8_VARIANTS = (INT8, INT8_FULL)
 SEARCH_INT8_FILE = "search.int8.onnx"
 TEMPLATE_INT8_FILE = "template.int8.onnx"
 
 
+def variant_files(name: str) -> tuple[str, str]:
+    """(search, template) file names of the quantized graphs of variant ``name``: ``search.<name>.onnx``."""
+    return f"search.{name}.onnx", f"template.{name}.onnx"
+
+
 def variant_entry(
     config: QuantConfig, data: CalibrationSet, calib: CalibrationSet, *, frame_step: int, float_nodes: int,
+    name: str = INT8,
 ) -> dict[str, Any]:
-    """``manifest["variants"]["int8"]`` without its graph specs (:func:`stage_variant`) and check figures."""
+    """``manifest["variants"][name]`` without its graph specs (:func:`stage_variant`) and check figures."""
     return {
-        "precision": INT8,
+        "precision": name,
+        "format": "onnx",
         "template": None, "search": None,
         "quantization": {
             "tool": f"onnxruntime.quantization.quantize_static (onnxruntime {ort.__version__})",
             "format": "QDQ",
-            "activations": "uint8, asymmetric, per tensor",
-            "weights": "int8, symmetric, " + ("per channel" if config.per_channel else "per tensor"),
+            "activations": config.describe_activations(),
+            "weights": ("int8, " + ("symmetric" if config.weight_symmetric else "asymmetric") + ", "
+                        + ("per channel" if config.per_channel else "per tensor")),
             "preprocess": "onnxruntime.quantization.shape_inference.quant_pre_process" if config.preprocess else None,
             "quantized_op_types": list(config.op_types),
             "template_graph": "int8" if config.quantize_template else "fp32 (the template graph runs once per target)",
             "config": config.to_dict(),
         },
         "calibration": {
-            "sources": data.sources,
-            "frames": sum(s["frames"] for s in data.sources),
-            "frame_step": frame_step,
-            "search_crops": len(calib.searches),
-            "template_crops": len(calib.templates),
-            "search_sizes": data.search_sizes(),
+            **calibration_summary(data, calib, frame_step),
             "method": config.method,
             "excluded_op_types": config.float_op_types,
             "float_node_groups": {g: NODE_GROUPS[g] for g in config.float_groups},
             "float_nodes": float_nodes,
         },
+    }
+
+
+def calibration_summary(data: CalibrationSet, calib: CalibrationSet, frame_step: int) -> dict[str, Any]:
+    """What any variant's manifest entry records of its calibration crops: the clips, frames, crops and sizes
+    (``data``: everything recorded; ``calib``: the part calibrated on, the rest held out)."""
+    return {
+        "sources": data.sources,
+        "frames": sum(s["frames"] for s in data.sources),
+        "frame_step": frame_step,
+        "search_crops": len(calib.searches),
+        "template_crops": len(calib.templates),
+        "search_sizes": data.search_sizes(),
     }
 
 
@@ -79,34 +99,37 @@ def _link_or_copy(src: Path, dst: Path) -> None:
 
 
 def stage_variant(onnx_dir: str | os.PathLike, folder: str | os.PathLike, entry: dict[str, Any]) -> dict[str, Any]:
-    """Make ``folder`` an export the runtime can open with ``precision="int8"``; returns ``entry`` completed.
+    """Make ``folder`` an export the runtime can open with ``precision=entry["precision"]``; returns ``entry`` completed.
 
-    ``folder`` holds ``search.int8.onnx`` (and ``template.int8.onnx`` when
-    the entry says the template graph is int8); ``onnx_dir``'s fp32 graphs are
-    linked in and its manifest written with ``entry`` as ``variants.int8``,
+    ``folder`` holds the variant's search graph (:func:`variant_files`: ``search.int8.onnx`` for ``int8``; and
+    its template graph when the entry says the template graph is int8); ``onnx_dir``'s fp32 graphs are
+    linked in and its manifest written with ``entry`` as ``variants.<name>`` (the other variants kept),
     the graph specs (sha256, inputs, outputs) read off the files.
     """
     onnx_dir, folder = Path(onnx_dir), Path(folder)
+    name = entry["precision"]
+    search_file, template_file = variant_files(name)
     raw = json.loads((onnx_dir / MANIFEST_NAME).read_text())
     for role in ("template", "search"):
-        name = raw["graphs"][role]["file"]
-        if not (folder / name).exists():
-            _link_or_copy(onnx_dir / name, folder / name)
+        fp32_file = raw["graphs"][role]["file"]
+        if not (folder / fp32_file).exists():
+            _link_or_copy(onnx_dir / fp32_file, folder / fp32_file)
     int8_template = entry["quantization"]["template_graph"] == INT8
-    entry["template"] = graph_spec(folder / (TEMPLATE_INT8_FILE if int8_template else raw["graphs"]["template"]["file"]))
-    entry["search"] = graph_spec(folder / SEARCH_INT8_FILE)
-    raw.setdefault("variants", {})[INT8] = entry
+    entry["template"] = graph_spec(folder / (template_file if int8_template else raw["graphs"]["template"]["file"]))
+    entry["search"] = graph_spec(folder / search_file)
+    raw["variants"] = {name: entry}  # the other variants' graphs are not staged here
     write_atomic(folder / MANIFEST_NAME, _json_text(raw))
     return entry
 
 
-def load_variant(folder: str | os.PathLike, threads: int | None = None) -> GraphPair:
-    """The int8 variant of an export folder (or a staging one) through the runtime's loader, which checks it."""
-    return GraphPair.load(folder, SessionConfig(threads=threads), precision=INT8)
+def load_variant(folder: str | os.PathLike, threads: int | None = None, name: str = INT8) -> GraphPair:
+    """Variant ``name`` of an export folder (or a staging one) through the runtime's loader, which checks it."""
+    return GraphPair.load(folder, SessionConfig(threads=threads), precision=name)
 
 
 def install_variant(onnx_dir: str | os.PathLike, staged: str | os.PathLike, entry: dict[str, Any]) -> None:
-    """Move a staged, checked variant into ``onnx_dir`` and record ``entry``; on any failure put the old one back.
+    """Move a staged, checked variant into ``onnx_dir`` and record ``entry`` (as ``variants[entry["precision"]]``,
+    the other variants left as they are); on any failure put the old one back.
 
     The int8 graphs replace the old ones by atomic renames (the old files are
     kept under a second name meanwhile), then the manifest is replaced, then
@@ -116,20 +139,22 @@ def install_variant(onnx_dir: str | os.PathLike, staged: str | os.PathLike, entr
     manifest_path = onnx_dir / MANIFEST_NAME
     before = manifest_path.read_text()
     raw = json.loads(before)
-    raw.setdefault("variants", {})[INT8] = entry
-    names = [SEARCH_INT8_FILE] + ([TEMPLATE_INT8_FILE] if entry["template"]["file"] == TEMPLATE_INT8_FILE else [])
+    name = entry["precision"]
+    raw.setdefault("variants", {})[name] = entry
+    search_file, template_file = variant_files(name)
+    names = [search_file] + ([template_file] if entry["template"]["file"] == template_file else [])
     moved: list[tuple[Path, Path | None]] = []  # (installed file, the previous file's second name or None)
     try:
-        for name in names:
-            final = onnx_dir / name
+        for file in names:
+            final = onnx_dir / file
             previous = None
             if final.exists():
-                previous = staged / f"{name}.previous"
+                previous = staged / f"{file}.previous"
                 _link_or_copy(final, previous)
-            os.replace(staged / name, final)
+            os.replace(staged / file, final)
             moved.append((final, previous))
         write_atomic(manifest_path, _json_text(raw))
-        load_variant(onnx_dir)
+        load_variant(onnx_dir, name=name)
     except BaseException:
         for final, previous in reversed(moved):
             if previous is not None:
