@@ -12,8 +12,13 @@ checks (checksums, export id, tensor names), and offers:
 * ``bf16``: the fp32 graphs with the bf16 hint, only where the CPU has
   AMX-BF16 or AVX512-BF16 (else refused: emulated bf16 is slower and less
   exact than fp32), and checked on the compiled model;
-* ``int8``: the manifest's ``variants.int8`` graphs (QDQ) with the f32 hint,
-  so the label means "int8 where quantized, fp32 elsewhere", as in onnxruntime.
+* ``int8``: the export's OpenVINO-native int8 model when it has one
+  (``variants.openvino_int8``: the search graph quantized by NNCF for this
+  plugin, OpenVINO IR; :mod:`ettrack.export.int8.openvino_int8`), else the
+  ``variants.int8`` graphs (onnxruntime's QDQ), both with the f32 hint, so the
+  label means "int8 where quantized, fp32 elsewhere", as in onnxruntime. Which
+  one runs is :attr:`OpenVINOBackend.variant` (and ``describe()["variant"]``);
+  ``int8_variant=`` picks one explicitly.
 
 Shapes: one model compiled per input shape (N, S), cached, beat one
 dynamic-shape model in every run of bench/openvino_study.py (search graph,
@@ -21,6 +26,9 @@ N=1, S=256, 1 thread, interleaved medians on a loaded 2-core Xeon with AMX:
 fp32 98 vs 142 ms, bf16 56 vs 99 ms; S=256 then S=288 back to back, fp32
 229 vs 302 ms). A tracker's shapes are fixed at ``init``, so compiles
 (~2-4 s each) happen there, the single-target shapes already at load.
+The NNCF int8 model keeps N and S dynamic (activations quantized per tensor),
+so it is compiled per shape like the ONNX graphs: a MultiTracker's N > 1 and
+the small-target S = 288 run the same model, no fallback.
 
 No network: ``import openvino`` imports its model converter, which sends a
 usage event (a lookup of www.google-analytics.com, then HTTPS) and writes a client id to
@@ -58,17 +66,23 @@ from ettrack.common.cpu import cpu_model, features_summary, has_native_bf16
 from ettrack.common.errors import InputError, ModelFileError
 from ettrack.common.params import TrackerParams
 from ettrack.common.parity import case_figures, summarise
-from ettrack.common.util import optional_import
+from ettrack.common.util import optional_import, sha256_file
 
 from .manifest import EXPORT_ID_KEY, GraphSpec, Manifest, check_graph_io, check_score_side, load_manifest
 
-__all__ = ["BF16_ISAS", "ONEDNN_ISAS", "PRECISIONS", "SHAPE_MODES", "BackendUnavailableError", "OpenVINOBackend",
-           "bf16_refusal", "compare_backends", "import_openvino", "onednn_isa_cap"]
+__all__ = ["BF16_ISAS", "INT8_VARIANTS", "ONEDNN_ISAS", "OPENVINO_INT8", "PRECISIONS", "SHAPE_MODES",
+           "BackendUnavailableError", "OpenVINOBackend", "bf16_refusal", "compare_backends", "import_openvino",
+           "int8_variant_of", "onednn_isa_cap"]
 
 PRECISIONS = ("fp32", "bf16", "int8")
 SHAPE_MODES = ("static", "dynamic")
 # precision -> (manifest variant whose graphs are loaded, OpenVINO inference precision hint)
 _PLAN = {"fp32": ("fp32", "f32"), "bf16": ("fp32", "bf16"), "int8": ("int8", "f32")}
+#: The manifest variant of the OpenVINO-native int8 model (NNCF, OpenVINO IR): written by
+#: ettrack.export.int8.openvino_int8, preferred by ``precision="int8"`` here.
+OPENVINO_INT8 = "openvino_int8"
+#: The variants ``precision="int8"`` may run, in the order of preference: OpenVINO's own model, then the QDQ graph.
+INT8_VARIANTS = (OPENVINO_INT8, "int8")
 # Compiled shapes kept per graph: a MultiTracker uses at most two search shapes between inits.
 MAX_COMPILED = 8
 TELEMETRY_OPTOUT = "OPENVINO_TELEMETRY_OPTOUT"
@@ -119,6 +133,16 @@ def one_line(exc: BaseException) -> str:
     return text[:300]
 
 
+def int8_variant_of(manifest: Manifest, asked: str | None = None) -> str:
+    """The manifest variant ``precision="int8"`` runs: ``asked`` (one of :data:`INT8_VARIANTS`) if given, else the
+    first of them the export has (``ettrack-export --int8`` names the error when it has none)."""
+    if asked is not None:
+        if asked not in INT8_VARIANTS:
+            raise InputError(f"unknown int8 variant {asked!r}: choose from {', '.join(INT8_VARIANTS)}")
+        return asked
+    return next((v for v in INT8_VARIANTS if v in manifest.variants), "int8")
+
+
 class _Graph:
     """One ONNX graph read once, compiled per input shape (or once, dynamic) with one infer request each."""
 
@@ -164,10 +188,30 @@ class _Graph:
         return list(self._compiled)
 
 
-def _read(core: Any, frontend: Any, path: Path, spec: GraphSpec, role: str, export_id: str) -> Any:
-    """Read one graph with the ONNX frontend and hold it to the manifest, as the onnxruntime backend does."""
+def _read(core: Any, frontend: Any, path: Path, spec: GraphSpec, role: str, export_id: str,
+          weights: dict[str, Any] | None = None) -> Any:
+    """Read one graph and hold it to the manifest, as the onnxruntime backend does.
+
+    An ONNX file goes through the ONNX frontend; an OpenVINO IR (``.xml``,
+    the NNCF int8 model) through ``Core.read_model`` with its ``.bin``, whose
+    checksum (``weights``: the spec's ``{"file", "sha256"}``) is checked first:
+    the manifest's sha256 covers the ``.xml`` only.
+    """
     try:
-        model = frontend.convert(frontend.load(str(path)))
+        if path.suffix == ".xml":
+            if not weights or "file" not in weights or "sha256" not in weights:
+                raise ModelFileError(f"{role} graph {path}: the manifest names no weights file (.bin) for this IR")
+            bin_path = path.parent / weights["file"]
+            if not bin_path.is_file():
+                raise ModelFileError(f"{role} graph weights missing: {bin_path}")
+            if sha256_file(bin_path) != weights["sha256"]:
+                raise ModelFileError(f"{role} graph weights {bin_path} do not match the manifest (sha256 differs): "
+                                     "the file was changed or comes from another build")
+            model = core.read_model(str(path), str(bin_path))
+        else:
+            model = frontend.convert(frontend.load(str(path)))
+    except ModelFileError:
+        raise
     except Exception as e:  # OpenVINO's own exception types (GeneralFailure, OpConversionFailure, ...)
         raise ModelFileError(f"OpenVINO cannot load {role} graph {path}: {one_line(e)}") from None
     key = ["framework", EXPORT_ID_KEY]
@@ -215,20 +259,25 @@ class OpenVINOBackend:
     name = "openvino"
 
     def __init__(self, manifest: Manifest, template: _Graph, search: _Graph, precision: str,
-                 threads: int | None, versions: dict[str, str]) -> None:
+                 threads: int | None, versions: dict[str, str], variant: str | None = None) -> None:
         self.manifest, self.template, self.search = manifest, template, search
         self.precision, self.threads, self.versions = precision, threads, versions
+        #: the manifest variant whose graphs run (``fp32`` for fp32 and bf16; for int8 :func:`int8_variant_of`)
+        self.variant = variant or _PLAN[precision][0]
 
     @classmethod
     def load(cls, onnx_dir: str | os.PathLike, precision: str = "fp32", threads: int | None = None,
-             shapes: str = "static", pin_threads: bool = False) -> OpenVINOBackend:
+             shapes: str = "static", pin_threads: bool = False, int8_variant: str | None = None) -> OpenVINOBackend:
         """Read and compile an ``ettrack-export`` folder's graphs of ``precision``.
 
         ``threads=None`` lets OpenVINO pick. ``shapes`` is ``"static"`` (a
         model compiled per input shape, the faster; see the module docstring)
         or ``"dynamic"`` (one model, any shape). ``pin_threads`` pins the
         worker threads to cores (OpenVINO's default; off here: no gain measured,
-        103 vs 98 ms, and onnxruntime does not pin either).
+        103 vs 98 ms, and onnxruntime does not pin either). ``int8_variant``
+        (int8 only): ``"openvino_int8"`` (NNCF's model) or ``"int8"`` (the QDQ
+        graph); default the NNCF model where the export has it
+        (:func:`int8_variant_of`).
         """
         if precision not in PRECISIONS:
             raise InputError(f"unknown precision {precision!r} for the OpenVINO backend: choose from {', '.join(PRECISIONS)}")
@@ -236,8 +285,12 @@ class OpenVINOBackend:
             raise InputError(f"unknown shape mode {shapes!r}: choose from {', '.join(SHAPE_MODES)}")
         if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
             raise InputError(f"threads must be a whole number >= 1, got {threads!r}")
+        if int8_variant is not None and precision != "int8":
+            raise InputError(f"int8_variant={int8_variant!r} is for precision int8, not {precision}")
         variant, hint = _PLAN[precision]
         onnx_dir = Path(onnx_dir)
+        if precision == "int8":
+            variant = int8_variant_of(load_manifest(onnx_dir, verify_files=False), int8_variant)
         manifest = load_manifest(onnx_dir, precision=variant)
         t_spec, s_spec = manifest.graphs_for(variant)
         ov = import_openvino()
@@ -255,8 +308,10 @@ class OpenVINOBackend:
         if threads is not None:
             config["INFERENCE_NUM_THREADS"] = threads
         frontend = FrontEndManager().load_by_framework("onnx")
+        raw_variant = manifest.raw.get("variants", {}).get(variant, {}) if variant != "fp32" else {}
         graphs = [
-            _Graph(core, _read(core, frontend, onnx_dir / spec.file, spec, role, manifest.export_id),
+            _Graph(core, _read(core, frontend, onnx_dir / spec.file, spec, role, manifest.export_id,
+                               (raw_variant.get(role) or {}).get("weights")),
                    role, onnx_dir / spec.file, config, shapes)
             for role, spec in (("template", t_spec), ("search", s_spec))
         ]
@@ -269,7 +324,7 @@ class OpenVINOBackend:
 
         graphs[1].check = score_map
         versions = {"openvino": ov.get_version(), "cpu": features_summary(), "onednn_max_cpu_isa": isa_cap}
-        backend = cls(manifest, graphs[0], graphs[1], precision, threads, versions)
+        backend = cls(manifest, graphs[0], graphs[1], precision, threads, versions, variant)
         backend._warm_up()
         return backend
 
@@ -300,8 +355,9 @@ class OpenVINOBackend:
         return self.manifest.color
 
     def describe(self) -> dict[str, Any]:
-        """What a report or manifest records of this backend: name, precision, threads, versions, CPU."""
-        return {"backend": self.name, "precision": self.precision, "threads": self.threads,
+        """What a report or manifest records of this backend: name, precision, the variant run, threads, versions,
+        CPU."""
+        return {"backend": self.name, "precision": self.precision, "variant": self.variant, "threads": self.threads,
                 "shapes": self.search.mode, **self.versions}
 
     def _crops(self, crops: Any, sides: tuple[int, ...], what: str) -> np.ndarray:
