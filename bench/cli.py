@@ -54,6 +54,7 @@ class Plan:
     backends: tuple[str, ...] = ()  # only these backends' rows (empty: all that run here)
     precisions: tuple[str, ...] = ()  # only these precisions (empty: all)
     verify: bool = True  # the first-use check of each backend/precision (--no-verify skips it)
+    track_only: bool = False  # only the interleaved end-to-end tracking (FPS, IoU vs onnx-fp32): --track-only
 
     @classmethod
     def quick(cls) -> "Plan":
@@ -104,7 +105,9 @@ def markdown(result: dict) -> str:
         + " | ".join(f"K={k} tgt/s" for k in result["batch_sizes"]) + " | max abs cls / reg | IoU mean / min |",
         "|---|---|---|---|---|---|---|---|" + "---|" * len(result["batch_sizes"]) + "---|---|",
     ]
-    for r in result["rows"]:
+    if result["rows"] and "search" not in result["rows"][0]:  # --track-only: the summary holds every figure
+        lines = lines[:1] + ["", "--track-only: end-to-end tracking only (no latency, batching or parity columns)"]
+    for r in (r for r in result["rows"] if "search" in r):
         roof = f"{r['roofline']['multiple']:.2f}" if "roofline" in r else "n/a"
         par = r.get("parity")
         cr = f"{par['cls_max_abs']:.2g} / {par['reg_max_abs']:.2g}" if par else "reference"
@@ -226,12 +229,15 @@ def run_bench(onnx_dir: Path, checkpoint: Path | None, clip: M.Clip, clip_path: 
     macs = manifest.raw.get("macs")
     rates = None
     try:
+        if plan.track_only:
+            raise ImportError("not measured")
         from .roofline import matmul_gflops
 
         rates = {t: matmul_gflops(t, repeats=max(3, plan.repeats // 4)) for t in plan.threads}
         result["roofline"] = {str(t): v for t, v in rates.items()}
     except ImportError:
-        result["notes"].append("roofline skipped: building the MatMul probe needs the onnx package (export extra)")
+        result["notes"].append("roofline skipped: " + ("--track-only" if plan.track_only else
+                                                       "building the MatMul probe needs the onnx package (export extra)"))
     variants = _variants(onnx_dir, manifest, checkpoint, plan, result["notes"], log)
     activate = [v.activate for v in variants]
     rows: list[dict] = [{"variant": v.name, "threads": v.threads} for v in variants]
@@ -246,6 +252,10 @@ def run_bench(onnx_dir: Path, checkpoint: Path | None, clip: M.Clip, clip_path: 
         result.setdefault("peers", {})[spec.kind] = {"fps": fig["fps"], **fig["frame"]}
     for v in variants:
         v.recorder.recording = False
+    if plan.track_only:
+        result["rows"] = rows
+        result["summary"] = summary(variants, rows, runs, plan.threads)
+        return result
 
     log(f"template and search latency, {plan.repeats} repeats interleaved ...")
     z = [v.recorder.templates[0][None] for v in variants]
@@ -342,6 +352,9 @@ def parse_threads(text: str) -> tuple[int, ...]:
               "ettrack.runtime.data.BUNDLED_CLIP). Without a ground-truth file beside it, give --bbox.")
 @click.option("--bbox", metavar="x,y,w,h", help="First frame's box (default: the clip's ground truth, first row).")
 @click.option("--quick", is_flag=True, help="Short mode for CI: fewer repeats, frames and batch sizes.")
+@click.option("--track-only", is_flag=True,
+              help="Only the interleaved end-to-end tracking of every row: track FPS per thread count and the IoU vs "
+                   "the onnx-fp32 tracker (the summary), no latency, batching or parity columns.")
 @click.option("--clip-frames", type=click.IntRange(min=0), default=None,
               help="Track this many frames of the clip (0: all); default 16 with --quick, else all. With --quick 0 "
                    "gives every variant's speed and IoU on a whole clip in minutes.")
@@ -362,7 +375,7 @@ def parse_threads(text: str) -> tuple[int, ...]:
                    "offer).")
 @verify_option
 def main(onnx_dir: Path, checkpoint: Path | None, clip: Path | None, bbox: str | None, quick: bool,
-         clip_frames: int | None,
+         track_only: bool, clip_frames: int | None,
          json_path: Path | None, md_path: Path | None, mkdirs: bool, soak_frames: int | None, threads_csv: str,
          peer_specs: tuple[str, ...], backends: tuple[str, ...], precisions: tuple[str, ...], no_verify: bool) -> None:
     """Benchmark PyTorch vs the ONNX variants: parity and speed, side by side."""
@@ -375,6 +388,7 @@ def main(onnx_dir: Path, checkpoint: Path | None, clip: Path | None, bbox: str |
                                    backends=backends, precisions=precisions, verify=not no_verify)
         if clip_frames is not None:
             plan = dataclasses.replace(plan, clip_frames=clip_frames or None)
+        plan = dataclasses.replace(plan, track_only=track_only)
         load_manifest(onnx_dir)  # a bad export folder is reported before the clip is decoded
         clip_path = clip or BUNDLED_CLIP
         loaded = M.load_clip(clip_path, parse_box(bbox) if bbox else None, max_frames=plan.clip_frames)
