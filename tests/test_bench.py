@@ -357,3 +357,21 @@ def test_op_profile_of_every_onnxruntime_variant(demo_int8_export, tmp_path):
     md = (tmp_path / "p" / "op_profile.md").read_text()
     assert "### search graph (N=1, S=256), 1 thread" in md and "| onnx-int8 |" in md
     assert main([str(tmp_path / "missing"), "--out", str(tmp_path / "q"), "--no-openvino"]) == 2
+
+
+def test_track_only_summary_is_every_variant_against_onnx_fp32(demo_int8_export, tmp_path):
+    """``--track-only``: the interleaved tracking alone; the summary gives each variant's FPS per thread count as a
+    ratio to onnx-fp32 and its tracker's IoU against onnx-fp32's (int8 included, OpenVINO left out here)."""
+    out = tmp_path / "b.json"
+    r = CliRunner().invoke(bench_main, ["--onnx", str(demo_int8_export), "--track-only", "--clip-frames", "5",
+                                        "--threads", "1", "--backend", "onnxruntime", "--no-verify",
+                                        "--json", str(out)])
+    assert r.exit_code == 0, r.output
+    data = json.loads(out.read_text())
+    assert all("search" not in row for row in data["rows"]) and data["clip"]["frames"] == 5
+    s = data["summary"]["variants"]
+    assert set(s) == {"onnx-fp32", "onnx-int8"} and s["onnx-fp32"]["ratio"]["1"] == 1.0
+    assert s["onnx-fp32"]["iou_mean"] is None and 0 < s["onnx-int8"]["iou_min"] <= s["onnx-int8"]["iou_mean"] <= 1
+    fps = {row["variant"]: row["track"]["fps"] for row in data["rows"]}
+    assert s["onnx-int8"]["ratio"]["1"] == fps["onnx-int8"] / fps["onnx-fp32"]
+    assert "| onnx-int8 |" in r.output and "x fp32" in r.output
