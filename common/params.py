@@ -60,15 +60,12 @@ class StatusParams:
     :data:`STATUS_QUANTITIES`; ``"score"`` is the sigmoid score reported
     with every box (0.2's rule, thresholds 0.85 / 0.95).
 
-    The defaults are the demo weights' (an export's manifest may record its
-    own, ``"status"``, which then replace them). Measured on them
-    (docs/redetect.md, "Which number knows the target is gone":
-    scripts/measure_absence_score.py, absence clips seeds 5000-5009 of both
-    kinds, on the crops the tracker takes), no quantity tells an absent
-    target from a present one usefully (AUROC 0.50 to 0.59); the best,
-    ``p_margin`` (0.59), is not surely better than the score (0.55; per-clip
-    bootstrap interval of the difference -0.01 to 0.07), so the default stays
-    the score with 0.2's levels. Weights that separate better record theirs.
+    The defaults are 0.2's rule, for an export that records no thresholds of
+    its own (the authors' weights, say). An export's manifest may record its
+    own (``"status"``), which then replace them: every export of the demo
+    weights records ``ettrack.model.DEMO_STATUS``, measured on them
+    (docs/redetect.md, "Thresholds"); those weights were trained with negative
+    pairs so that their score falls when the target is gone.
     """
 
     lost_below: float = 0.85

@@ -47,14 +47,16 @@ from ettrack.runtime.cli_options import (
     backend_options,
     progress_option,
     redetect_options,
-    status_given,
     status_options,
+    status_over,
     status_params,
     verify_option,
     version_option,
 )
+from ettrack.runtime.manifest import load_manifest
 from ettrack.runtime.session import load_backend
 from ettrack.runtime.status import status_sequence
+from ettrack.runtime.tracker import manifest_status
 
 from .datasets import FORMATS, load_dataset
 from .evaluate import EttrackFactory, PeerFactory, ResultLayout, run_sequences
@@ -178,12 +180,17 @@ def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, thre
             raise InputError("--workers counts local processes; with --ray the cluster's CPUs set how many "
                              "sequences run at once (each task takes --threads CPUs)")
         style = "got10k" if fmt == "got10k" else "pysot"
-        status = status_params(lost_below, track_above, status_frames, status_quantity)
-        given = status_given()  # none given: our tracker runs on the export's recorded thresholds
+        # ours: the export's recorded thresholds, with the status options given in their place (None: none given)
+        # (a missing export is reported where it is loaded, after the dataset)
+        has_manifest = onnx_dir is not None and (Path(onnx_dir) / "manifest.json").is_file()
+        recorded = manifest_status(load_manifest(onnx_dir, verify_files=False)) if has_manifest else None
+        own = status_over(recorded, lost_below, track_above, status_frames, status_quantity) if recorded else None
+        status = status_params(lost_below, track_above, status_frames, status_quantity)  # peers, --results-only
+        recorded = recorded or status
         if redetect and (onnx_dir is None or results_only):
             raise InputError("--redetect is an option of tracking with our tracker: give --onnx OUTDIR, without "
                              "--results-only (the report reads the statuses stored with the results)")
-        if ray_address is not None and (redetect or status.quantity != "score"):
+        if ray_address is not None and (redetect or (own or recorded).quantity != "score"):
             raise InputError("--redetect and --status-quantity other than score do not run with --ray yet (the "
                              "Ray runner stores no statuses); run them locally")
         others = _parse_compare(compare, style)
@@ -227,7 +234,7 @@ def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, thre
                              notify=lambda m: click.echo(f"ettrack-eval: {m}", err=True))
                 factory = EttrackFactory(str(onnx_dir), threads, precision, backend,
                                          verify=runner is not None and not no_verify,
-                                         status=status if given else None,
+                                         status=own,
                                          redetect_budget=redetect_budget if redetect else None)
                 failures += track_all(factory, name, load.sequences, ours, workers, force, mode, not no_progress,
                                       runner, locally_tracked)
@@ -236,7 +243,10 @@ def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, thre
                                       force, mode, not no_progress, runner, locally_tracked)
         scored = []
         for tname, layout in layouts.items():
-            ts, fails = score_tracker(tname, layout, load.sequences, mode, frozenset(n for n, _ in failures), status)
+            # ours: scored with the thresholds it tracked with
+            ours_now = tname == name and onnx_dir is not None
+            ts, fails = score_tracker(tname, layout, load.sequences, mode, frozenset(n for n, _ in failures),
+                                      (own or recorded) if ours_now else status)
             scored.append(ts)
             failures += fails
         tags = {s.name: list(s.tags) for s in load.sequences}

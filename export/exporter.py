@@ -25,7 +25,7 @@ from torch.export import Dim
 from ettrack.common.params import IMAGENET_MEAN_RGB, IMAGENET_STD_RGB, StatusParams, TrackerParams
 from ettrack.common.parity import FP32_BOUND, case_figures, summarise
 from ettrack.common.util import ettrack_version, sha256_file
-from ettrack.model import DEMO_WEIGHTS, ETTrack, checkpoint_note, load_model
+from ettrack.model import DEMO_STATUS, DEMO_WEIGHTS, ETTrack, checkpoint_note, load_model
 from ettrack.model.preprocess import normalise
 from ettrack.runtime.manifest import FORMAT_VERSION, MANIFEST_NAME, write_manifest
 from ettrack.runtime.session import SessionConfig
@@ -65,7 +65,7 @@ class ExportConfig:
     tolerance: float = FP32_BOUND  # PyTorch vs onnxruntime fp32, in the network's units (its derivation: common.parity)
     params: TrackerParams = field(default_factory=TrackerParams)
     # The lost-target thresholds measured for these weights, recorded in the manifest ("status"); None: the demo
-    # weights get StatusParams()'s (measured on them, docs/redetect.md), other weights record none.
+    # weights get theirs (ettrack.model.DEMO_STATUS, measured on them: docs/redetect.md), other weights record none.
     status: StatusParams | None = None
 
     @property
@@ -190,7 +190,7 @@ def build_manifest(
                             f"else {p.search_size}; one graph serves both (symbolic spatial size S)",
         "stride": p.stride,
         "tracker": p.to_dict(),
-        **({"status": (config.status or StatusParams()).to_dict()}
+        **({"status": (config.status or DEMO_STATUS).to_dict()}
            if config.status is not None or Path(config.checkpoint).resolve() == Path(DEMO_WEIGHTS).resolve() else {}),
         "checkpoint": _checkpoint_entry(config.checkpoint),
         "exporter": {"api": EXPORTER, "opset": OPSET},

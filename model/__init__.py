@@ -4,6 +4,7 @@ import ettrack.common  # noqa: F401  (first: turns the inference libraries' tele
 
 from .checkpoint import (
     DEMO_NOTE,
+    DEMO_STATUS,
     DEMO_WEIGHTS,
     CheckpointError,
     checkpoint_note,
@@ -13,5 +14,5 @@ from .checkpoint import (
 )
 from .ettrack import ETTrack
 
-__all__ = ["ETTrack", "CheckpointError", "DEMO_NOTE", "DEMO_WEIGHTS", "checkpoint_note", "load_model", "read_state_dict",
+__all__ = ["ETTrack", "CheckpointError", "DEMO_NOTE", "DEMO_STATUS", "DEMO_WEIGHTS", "checkpoint_note", "load_model", "read_state_dict",
            "save_checkpoint"]

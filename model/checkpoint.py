@@ -10,6 +10,7 @@ from pathlib import Path
 import torch
 
 from ettrack.common.errors import EttrackError
+from ettrack.common.params import StatusParams
 
 from .ettrack import ETTrack
 
@@ -21,6 +22,11 @@ class CheckpointError(EttrackError):
 # The demo weights shipped with the package (``make train-demo`` reproduces them): what
 # ``ettrack-export OUT_DIR`` exports when no checkpoint is given.
 DEMO_WEIGHTS = Path(__file__).resolve().parent / "weights" / "ettrack_demo.pth"
+# The lost-target thresholds measured for the demo weights, recorded in the manifest of every export of them:
+# the sigmoid score, fitted on generated absence clips (seeds 5000-5009) by the rule of
+# scripts/measure_absence_score.py --fit (``lost`` on at most 5 % of the updates where the tracker is on the
+# target; ``track_above`` the absent frames' 95th percentile). Figures: docs/redetect.md, "Thresholds".
+DEMO_STATUS = StatusParams(lost_below=0.179, track_above=0.934, frames=3, quantity="score")
 # A checkpoint may carry a sentence about what it is; the export copies it into the manifest and the
 # runtime prints it, so demo weights never pass for the authors'.
 NOTE_KEY = "ettrack_note"

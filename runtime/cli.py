@@ -37,9 +37,8 @@ from .cli_options import (
     progress_option,
     redetect_options,
     redetect_params,
-    status_given,
     status_options,
-    status_params,
+    status_over,
     verify_option,
     version_option,
     weights_note_once,
@@ -49,7 +48,7 @@ from .loop import track_sequence
 from .results import BoxWriter, JsonlWriter, VideoWriter, draw_boxes, redetect_record
 from .session import load_backend
 from .sources import FrameSource, VideoSource, open_source
-from .tracker import MultiTracker
+from .tracker import MultiTracker, export_status
 
 PROG = "ettrack-track"
 EXIT_STOPPED_EARLY = 3
@@ -265,8 +264,6 @@ def main(onnx_dir: Path, input_spec: str, bboxes: tuple[str, ...], init_file: Pa
     source: FrameSource | LiveStream | None = None
     code = 0
     try:
-        # none of the status options given: the export's recorded thresholds apply (docs/redetect.md)
-        status = status_params(lost_below, track_above, status_frames, status_quantity) if status_given() else None
         stream = StreamOptions(open_timeout_s=open_timeout, read_timeout_s=read_timeout, reconnects=reconnects,
                                reconnect_delay_s=reconnect_delay)
         source = open_input(input_spec, realtime, stream)  # first, so a bad INPUT is reported as such
@@ -275,6 +272,8 @@ def main(onnx_dir: Path, input_spec: str, bboxes: tuple[str, ...], init_file: Pa
         outputs = {"--output": output, "--json": json_path, "--output-video": output_video}
         check_output_folders(outputs, mkdirs)  # before the export is loaded and anything tracked
         graphs = load_backend(onnx_dir, backend, precision, threads=threads, verify=not no_verify, notify=say)
+        # the export's recorded thresholds (docs/redetect.md), with the status options given in their place
+        status = status_over(export_status(graphs), lost_below, track_above, status_frames, status_quantity)
         tracker = MultiTracker(graphs, status=status, redetect=redetect_params(redetect, redetect_budget))
         weights_note_once(getattr(graphs, "manifest", None), say)
         if not any(outputs.values()):

@@ -27,7 +27,7 @@ from .session import BACKENDS, PRECISIONS
 F = TypeVar("F", bound=Callable[..., Any])
 
 __all__ = ["STATUS_OPTION_NAMES", "backend_options", "check_output_folders", "mkdirs_option", "progress_option",
-           "redetect_options", "redetect_params", "status_given", "status_options", "status_params", "verify_option",
+           "redetect_options", "redetect_params", "status_options", "status_over", "status_params", "verify_option",
            "version_option", "weights_note_once"]
 
 
@@ -62,7 +62,7 @@ def backend_options(f: F) -> F:
     ])
 
 
-#: The arguments :func:`status_options` adds (what :func:`status_given` looks for on the command line).
+#: The arguments :func:`status_options` adds (what :func:`status_over` looks for on the command line).
 STATUS_OPTION_NAMES: tuple[str, ...] = ("lost_below", "track_above", "status_frames", "status_quantity")
 
 
@@ -74,15 +74,18 @@ def status_options(f: F) -> F:
     :class:`StatusParams` checks as one error (:func:`status_params`).
     """
     return _apply(f, [
-        click.option("--lost-below", type=float, default=StatusParams.lost_below, show_default=True,
-                     help="Status 'lost' after --status-frames updates in a row with the status quantity below this."),
-        click.option("--track-above", type=float, default=StatusParams.track_above, show_default=True,
-                     help="Status 'tracking' again only after --status-frames updates in a row at or above this."),
-        click.option("--status-frames", type=click.IntRange(min=1), default=StatusParams.frames, show_default=True,
-                     help="Run length that changes the status (one bad frame never flips it)."),
+        click.option("--lost-below", type=float, default=StatusParams.lost_below,
+                     help="Status 'lost' after --status-frames updates in a row with the status quantity below this. "
+                          "Default: the export's recorded thresholds (docs/redetect.md), else 0.85."),
+        click.option("--track-above", type=float, default=StatusParams.track_above,
+                     help="Status 'tracking' again only after --status-frames updates in a row at or above this. "
+                          "Default: the export's recorded one, else 0.95."),
+        click.option("--status-frames", type=click.IntRange(min=1), default=StatusParams.frames,
+                     help="Run length that changes the status (one bad frame never flips it). Default: the "
+                          "export's recorded one, else 3."),
         click.option("--status-quantity", type=click.Choice(STATUS_QUANTITIES), default=StatusParams.quantity,
-                     show_default=True,
-                     help="The number the status thresholds apply to (docs/redetect.md)."),
+                     help="The number the status thresholds apply to (docs/redetect.md). Default: the export's "
+                          "recorded one, else score."),
     ])
 
 
@@ -95,16 +98,26 @@ def status_params(lost_below: float, track_above: float, status_frames: int,
         raise InputError(str(e)) from None
 
 
-def status_given(ctx: click.Context | None = None) -> bool:
-    """Whether any of :func:`status_options` was given on the command line (not left at its default).
-
-    When none was, a command passes ``status=None`` so the export's recorded
-    thresholds (its manifest's ``"status"``) apply, not the class defaults.
-    """
+def status_over(base: StatusParams, lost_below: float, track_above: float, status_frames: int,
+                status_quantity: str, ctx: click.Context | None = None) -> StatusParams | None:
+    """``base`` (the export's recorded thresholds) with the status options given on the command line in its
+    place; None when none was given. Another quantity than ``base``'s needs both its thresholds given (the
+    recorded levels are in another quantity's units); a bad combination is an :class:`InputError`."""
     from click.core import ParameterSource
 
     ctx = ctx or click.get_current_context()
-    return any(ctx.get_parameter_source(n) not in (None, ParameterSource.DEFAULT) for n in STATUS_OPTION_NAMES)
+    given = {n for n in STATUS_OPTION_NAMES if ctx.get_parameter_source(n) not in (None, ParameterSource.DEFAULT)}
+    if not given:
+        return None
+    values = {"lost_below": lost_below, "track_above": track_above, "status_frames": status_frames,
+              "status_quantity": status_quantity}
+    quantity = status_quantity if "status_quantity" in given else base.quantity
+    if quantity != base.quantity and not {"lost_below", "track_above"} <= given:
+        raise InputError(f"--status-quantity {quantity} needs --lost-below and --track-above in its units (the "
+                         f"export's thresholds are for {base.quantity})")
+    pick = lambda name, field: values[name] if name in given else getattr(base, field)  # noqa: E731
+    return status_params(pick("lost_below", "lost_below"), pick("track_above", "track_above"),
+                         pick("status_frames", "frames"), quantity)
 
 
 def redetect_options(f: F) -> F:

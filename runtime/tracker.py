@@ -102,7 +102,12 @@ def export_status(backend: Backend) -> StatusParams:
     weights, so an export may carry those measured for its own
     (docs/redetect.md); a backend without a manifest gets the defaults.
     """
-    manifest = getattr(backend, "manifest", None)
+    return manifest_status(getattr(backend, "manifest", None))
+
+
+def manifest_status(manifest) -> StatusParams:
+    """:func:`export_status` of a loaded manifest (None: the defaults); what ``ettrack-eval`` scores stored
+    results of an export with, so the report's lost figures use the thresholds the tracker ran with."""
     recorded = getattr(manifest, "raw", {}).get("status") if manifest is not None else None
     if recorded is None:
         return StatusParams()

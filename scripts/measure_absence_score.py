@@ -24,9 +24,11 @@ from pathlib import Path
 import numpy as np
 
 from ettrack.common.geometry import iou
+from ettrack.common.params import StatusParams
 from ettrack.common.util import write_atomic
 from ettrack.runtime import redetect as rd
 from ettrack.runtime import track_math as tm
+from ettrack.runtime.status import status_sequence
 
 #: IoU above which the tracker counts as on the target (docs/live.md's "lost while on target" uses the same).
 ON_TARGET = 0.3
@@ -114,6 +116,10 @@ def main() -> None:
     ap.add_argument("--first-seed", type=int, default=5000)
     ap.add_argument("--frames", type=int, default=120)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--fit", action="append", default=[], metavar="QUANTITY",
+                    help="fit status thresholds for QUANTITY by the rule of fit_status (repeatable)")
+    ap.add_argument("--status", action="append", default=[], metavar="QUANTITY,LOST_BELOW,TRACK_ABOVE,FRAMES",
+                    help="also replay the status rule with these thresholds on the recorded values (repeatable)")
     args = ap.parse_args()
     if args.measures:
         clips = json.loads(args.measures.read_text())
@@ -134,6 +140,65 @@ def main() -> None:
         q = lambda a: "/".join(f"{x:.3g}" for x in np.nanpercentile(a, [5, 50, 95]))  # noqa: E731
         print(f"| {k} | {auroc(pr, ab):.3f} | {auroc(v[on], ab):.3f} | {auroc(v[on], v[~on]):.3f} | {q(pr)} | "
               f"{q(ab)} |")
+    print("\nThreshold candidates: on-target 5/10/25 %, absent 50/90/95 %\n\n| measure | on target | absent |\n|---|---|---|")
+    for k in rd.MEASURES:
+        v = np.concatenate([np.asarray(c[k][1:], float) for c in clips.values()])
+        q = lambda a, ps: "/".join(f"{x:.3g}" for x in np.nanpercentile(a, ps))  # noqa: E731
+        print(f"| {k} | {q(v[on], [5, 10, 25])} | {q(v[absent], [50, 90, 95])} |")
+    for quantity in args.fit:
+        fitted = fit_status(clips, quantity)
+        print(f"fitted for {quantity}: lost_below {fitted.lost_below:.3g}, track_above {fitted.track_above:.3g}, "
+              f"frames {fitted.frames}")
+        replay_status(clips, fitted)
+    for spec in args.status:
+        replay_status(clips, StatusParams(*(float(x) for x in spec.split(",")[1:3]), int(spec.split(",")[3]),
+                                          spec.split(",")[0]))
+
+
+#: The rule for an export's status thresholds (docs/redetect.md, "Thresholds"): at most this share of the updates
+#: where the tracker is on the target may be reported ``lost`` ...
+FIT_LOST_ON_TARGET = 0.05
+#: ... and ``track_above`` is the absent frames' 95th percentile: a lost target's stand-in (a look-alike, the
+#: background) rarely reaches it, so it rarely holds it for ``frames`` updates in a row and is accepted.
+FIT_ABSENT_QUANTILE = 95.0
+
+
+def fit_status(clips: dict, quantity: str, frames: int = 3) -> StatusParams:
+    """Thresholds for ``quantity`` by the fitting rule above: ``track_above`` from the absent frames, then the
+    largest ``lost_below`` <= it (on a grid of the recorded values' percentiles) whose replayed status is
+    ``lost`` on at most ``FIT_LOST_ON_TARGET`` of the on-target updates: as much of the absence found as
+    that allows."""
+    values = np.concatenate([np.asarray(c[quantity][1:], float) for c in clips.values()])
+    absent = np.concatenate([np.asarray(c["absent"][1:], bool) for c in clips.values()])
+    hi = float(np.nanpercentile(values[absent], FIT_ABSENT_QUANTILE))
+    best = None
+    for lo in sorted(set(np.round(np.nanpercentile(values, np.arange(1, 100)), 3)) | {hi}):
+        if lo > hi:
+            break
+        params = StatusParams(float(lo), hi, frames, quantity)
+        if status_figures(clips, params)["lost_on_target"] <= FIT_LOST_ON_TARGET:
+            best = params
+    return best or StatusParams(float(np.nanmin(values)), hi, frames, quantity)
+
+
+def status_figures(clips: dict, params: StatusParams) -> dict[str, float]:
+    """Replay the status rule over each clip's recorded values: how often ``lost`` is right and how much it finds."""
+    lost, absent, on = [], [], []
+    for c in clips.values():
+        seq = status_sequence([float(x) for x in c[params.quantity][1:]], params)
+        lost.append(np.array([s == "lost" for s in seq]))
+        absent.append(np.asarray(c["absent"][1:], bool))
+        on.append((np.asarray(c["iou"][1:], float) > ON_TARGET) & ~absent[-1])
+    lost, absent, on = np.concatenate(lost), np.concatenate(absent), np.concatenate(on)
+    return {"lost": float(lost.mean()), "precision": float(absent[lost].mean()) if lost.any() else float("nan"),
+            "recall": float(lost[absent].mean()), "lost_on_target": float(lost[on].mean())}
+
+
+def replay_status(clips: dict, params: StatusParams) -> None:
+    f = status_figures(clips, params)
+    print(f"status {params.quantity} {params.lost_below:.3g}/{params.track_above:.3g}/{params.frames}: lost on "
+          f"{f['lost']:.3f} of updates; precision (absent when lost) {f['precision']:.3f}, recall (lost when absent) "
+          f"{f['recall']:.3f}; lost while on the target {f['lost_on_target']:.3f}")
 
 
 if __name__ == "__main__":

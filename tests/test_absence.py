@@ -7,14 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from ettrack.common.params import StatusParams
 from ettrack.eval.datasets import load_dataset
 from ettrack.eval.metrics import LostCounts, lost_vs_absent
 from ettrack.runtime.status import status_sequence
 from ettrack.train.synthetic import write_absence_clip, write_clip
 
 T, U, L = "tracking", "uncertain", "lost"
-LEAVE_SEED = 2004  # a generated "leave" clip on which the demo weights' score falls while the target is out
+LEAVE_SEED = 2002  # a generated "leave" clip the demo tracker follows until the target leaves and after it returns
 
 
 # ----------------------------------------------------------------------------- metric, hand-computed
@@ -113,9 +112,9 @@ def test_unknown_absence_kind_is_refused(tmp_path):
 def test_lost_appears_after_the_target_leaves_and_clears_after_it_returns(demo_export, tmp_path):
     """Tracked with the demo weights: the status goes ``lost`` while the target is out and ``tracking`` after.
 
-    Seed 2004 is one of the generated clips where the demo weights' score does
-    fall when the target is gone (on many it does not: docs/live.md); the
-    status must then follow the absence, with the delay of ``frames`` updates.
+    Seed 2004 is a generated clip the tracker follows until the target leaves;
+    with the thresholds recorded for the demo weights the status must follow
+    the absence, with the delay of ``frames`` updates.
     """
     from ettrack.runtime.loop import read_image_files, track_clip
     from ettrack.runtime.tracker import Tracker
@@ -123,8 +122,9 @@ def test_lost_appears_after_the_target_leaves_and_clears_after_it_returns(demo_e
     clip_dir = tmp_path / "leave"
     gt, absent = write_absence_clip(clip_dir, LEAVE_SEED, "leave")
     frames = sorted((clip_dir / "img").glob("*.jpg"))
-    clip = track_clip(Tracker.from_export(demo_export, threads=1), read_image_files(frames), [gt[0]])
-    statuses = np.array(status_sequence(clip.scores[:, 0], StatusParams()))
+    tracker = Tracker.from_export(demo_export, threads=1)  # the demo weights' recorded thresholds (DEMO_STATUS)
+    clip = track_clip(tracker, read_image_files(frames), [gt[0]])
+    statuses = np.array(status_sequence(clip.scores[:, 0], tracker.status_params))
     assert [s[0] for s in clip.statuses] == statuses.tolist(), "the tracker's own statuses are the rule's"
     gone = np.flatnonzero(absent)
     first_lost = int(np.flatnonzero(statuses == L)[0])

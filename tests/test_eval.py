@@ -740,7 +740,9 @@ def test_lost_vs_absent_in_the_report_by_hand(tmp_path: Path) -> None:
 
 
 def test_lost_vs_absent_tracked_end_to_end(demo_export: Path, tmp_path: Path) -> None:
-    """Tracked with the demo weights: score files beside the boxes, and the report's counts are theirs."""
+    """Tracked with the demo weights: score files beside the boxes, and the report's counts are theirs (by the
+    thresholds the export records, which the tracker ran with)."""
+    from ettrack.model import DEMO_STATUS
     from ettrack.runtime.status import status_sequence
 
     data = tmp_path / "absence"
@@ -752,7 +754,7 @@ def test_lost_vs_absent_tracked_end_to_end(demo_export: Path, tmp_path: Path) ->
     for name, gone in absent.items():
         scores = np.loadtxt(results / "ettrack" / f"{name}_score.txt")
         assert scores.shape == (30,) and np.isnan(scores[0]) and np.all((scores[1:] >= 0) & (scores[1:] <= 1))
-        lost = np.array(status_sequence(scores)) == "lost"
+        lost = np.array(status_sequence(scores, DEMO_STATUS)) == "lost"
         tp += int(np.sum(lost[1:] & gone[1:]))
         fp += int(np.sum(lost[1:] & ~gone[1:]))
         fn += int(np.sum(~lost[1:] & gone[1:]))

@@ -133,7 +133,9 @@ def test_status_params_quantity_and_bounds():
 
 def test_the_export_records_its_status_thresholds(demo_export, tmp_path):
     """A manifest's "status" becomes the tracker's thresholds; none: the defaults; an invalid one: one message."""
-    assert Tracker.from_export(demo_export).status_params == StatusParams()
+    from ettrack.model import DEMO_STATUS
+
+    assert Tracker.from_export(demo_export).status_params == DEMO_STATUS  # the demo weights' own
     own = export_copy(demo_export, tmp_path / "own")
     raw = json.loads((own / "manifest.json").read_text())
     raw["status"] = {"lost_below": 1.0, "track_above": 2.0, "frames": 2, "quantity": "margin"}

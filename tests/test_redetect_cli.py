@@ -85,7 +85,8 @@ def test_redetect_records_when_lost(demo_export: Path, bundled_clip: Path, tmp_p
     (["--lost-below", "2", "--track-above", "3"], "need 0 <= lost_below <= track_above <= 1"),
     (["--lost-below", "0.9", "--track-above", "0.5"], "need 0 <= lost_below <= track_above <= 1"),
     (["--status-quantity", "logit", "--lost-below", "3", "--track-above", "2"], "finite lost_below <= track_above"),
-    (["--status-quantity", "max_logit", "--lost-below", "nan"], "finite lost_below <= track_above"),
+    (["--status-quantity", "max_logit", "--lost-below", "nan", "--track-above", "2"], "finite lost_below <= track_above"),
+    (["--status-quantity", "max_logit", "--lost-below", "1"], "needs --lost-below and --track-above in its units"),
 ])
 def test_bad_status_combination(demo_export: Path, bundled_clip: Path, tmp_path: Path, args, words) -> None:
     """A threshold out of the quantity's range is one error line and exit 2, in both tools, before any work."""
@@ -152,16 +153,17 @@ def test_eval_redetect_needs_tracking(reentry_clips: Path, tmp_path: Path) -> No
 
 
 def test_demo_export_records_its_status(demo_export: Path) -> None:
-    """An export of the demo weights records the thresholds measured on them (StatusParams' defaults)."""
+    """An export of the demo weights records the thresholds measured on them (ettrack.model.DEMO_STATUS)."""
     from ettrack.common.params import StatusParams
+    from ettrack.model import DEMO_STATUS
 
     recorded = json.loads((demo_export / "manifest.json").read_text())["status"]
-    assert StatusParams.from_dict(recorded) == StatusParams()
+    assert StatusParams.from_dict(recorded) == DEMO_STATUS != StatusParams()
 
 
 def test_recorded_status_applies_unless_given(demo_export: Path, bundled_clip: Path, tmp_path: Path,
                                               export_copy) -> None:
-    """No status option given: the export's recorded thresholds apply; any one given: the command line's."""
+    """No status option given: the export's recorded thresholds apply; one given: it replaces its recorded value."""
     exp = export_copy(demo_export, tmp_path / "exp")
     manifest = exp / "manifest.json"
     raw = json.loads(manifest.read_text())
@@ -169,8 +171,8 @@ def test_recorded_status_applies_unless_given(demo_export: Path, bundled_clip: P
     manifest.write_text(json.dumps(raw, indent=2) + "\n")
     recorded, given = tmp_path / "recorded.jsonl", tmp_path / "given.jsonl"
     assert track(["--onnx", exp, bundled_clip, "--json", recorded]).exit_code == 0
-    # the defaults' values, given explicitly: the command line wins over the manifest
+    # --status-frames given: the recorded levels with 3 updates in a row instead of 1
     r = track(["--onnx", exp, bundled_clip, "--json", given, "--status-frames", "3"])
     assert r.exit_code == 0, r.output
     assert records(recorded)[1]["statuses"] == ["lost"]  # frame 1: below 0.9995 at once (FORCE_LOST's comment)
-    assert all(rec["statuses"] == ["tracking"] for rec in records(given))  # 0.85 / 0.95 / 3: never lost here
+    assert [records(given)[i]["statuses"] for i in (1, 2, 3)] == [["tracking"], ["tracking"], ["lost"]]

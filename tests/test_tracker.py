@@ -70,7 +70,9 @@ def test_status_is_reported_from_the_scores_and_leaves_the_boxes_alone(demo_expo
     box = first_box(bundled_clip)
     default = Tracker.from_export(demo_export)
     strict = Tracker.from_export(demo_export, status=StatusParams(0.9999, 0.99999, 2))
-    assert default.status_params == StatusParams() and strict.status_params.frames == 2
+    from ettrack.model import DEMO_STATUS
+
+    assert default.status_params == DEMO_STATUS and strict.status_params.frames == 2  # the export's own, or given
     for attempt in range(2):  # the second init must forget the first clip's statuses
         default.init(frames[0], box)
         strict.init(frames[0], box)

@@ -16,6 +16,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from ettrack.common.errors import EttrackError  # noqa: E402
 from ettrack.common.params import TrackerParams  # noqa: E402
 from ettrack.model import load_model  # noqa: E402
 from ettrack.runtime import crop as rt_crop  # noqa: E402
@@ -120,6 +121,35 @@ def test_pair_boxes_are_where_the_target_is():
             tol = 1.0 + 2.0 * max(1.0, f)
             assert np.all(found[:2] >= box[:2] - 1.0) and np.all(found[2:] <= box[2:] + 1.0), (i, found, box)
             assert np.all(np.abs(found - box) <= tol), (i, found, box, tol)
+
+
+@pytest.mark.parametrize("kind", synthetic.NEGATIVE_KINDS)
+def test_negative_pairs_hide_the_target_and_keep_the_crop_geometry(kind):
+    for i in range(6):
+        p = synthetic.sample_pair(synthetic.pair_rng(11, i), SOLID, kind)
+        assert p.negative == kind
+        assert _colour_bbox(p.template) is not None, (kind, i)  # the template shows the target ...
+        assert _colour_bbox(p.search) is None, (kind, i)  # ... the search crop has none of its pixels
+        sb = p.search_box  # the crop is still taken where the target would be, with the positives' shift range
+        sc = np.array([(sb[0] + sb[2]) / 2, (sb[1] + sb[3]) / 2])
+        assert np.all(np.abs(sc - 128) <= SOLID.shift + 2), (kind, i, sb)
+    with pytest.raises(ValueError, match="unknown negative kind"):
+        synthetic.sample_pair(synthetic.pair_rng(11, 0), SOLID, "nothing")
+
+
+def test_negative_batches_keep_the_positive_pairs_and_label_the_rest_negative():
+    from ettrack.train.train import PairBatches
+
+    plain = PairBatches(4, 6, 3, SOLID)[1]
+    mixed = PairBatches(4, 6, 3, SOLID, negatives=4)[1]
+    # the positive pairs are the ones a run without negatives draws: earlier stages are unchanged
+    assert np.array_equal(plain["x"][:2], mixed["x"][:2]) and np.array_equal(plain["cls"][:2], mixed["cls"][:2])
+    assert mixed["positive"].tolist() == [True, True, False, False, False, False]
+    # four negatives of step 1 are the four kinds in turn, each an all-negative map with no regression target
+    neg = mixed["cls"][2:]
+    assert not neg.any() and not mixed["reg_weight"][2:].any() and mixed["cls"][:2].any()
+    kinds = {synthetic.NEGATIVE_KINDS[(1 + j) % 4] for j in range(2, 6)}
+    assert kinds == set(synthetic.NEGATIVE_KINDS)
 
 
 def test_write_clip_is_deterministic_and_its_boxes_are_the_drawn_object(tmp_path):
@@ -268,6 +298,21 @@ def test_weighted_bce_hand_examples():
     assert torch.isclose(none, torch.tensor(0.5 * math.log(2)))
 
 
+def test_hard_negative_bce_hand_examples():
+    # the k largest logits of each map, BCE toward 0 = softplus: one peak of 5 among zeros, k = 2
+    maps = torch.zeros(2, 1, 4, 4)
+    maps[0, 0, 1, 2] = 5.0
+    want = (math.log1p(math.exp(5.0)) + 3 * math.log(2)) / 4  # the peak, then zeros (softplus(0) = log 2)
+    assert torch.isclose(targets.hard_negative_bce(maps, k=2), torch.tensor(want), rtol=F32_FEW_ULPS)
+    # only the top k count: lowering a cell outside them changes nothing
+    lowered = maps.clone()
+    lowered[0, 0, 3, 3] = -30.0
+    assert torch.equal(targets.hard_negative_bce(lowered, k=2), targets.hard_negative_bce(maps, k=2))
+    # no negative pair in the batch: a zero that still has a graph
+    empty = torch.zeros(0, 1, 4, 4, requires_grad=True)
+    assert float(targets.hard_negative_bce(empty).detach()) == 0.0 and targets.hard_negative_bce(empty).requires_grad
+
+
 def test_iou_loss_hand_examples():
     t = torch.tensor([[2.0, 3.0, 4.0, 5.0]])
     assert targets.iou_loss(t.clone(), t) == 0
@@ -303,6 +348,16 @@ def _cfg(out, **kw) -> TrainConfig:
                 val_pairs=2, threads=1, progress=False, seed=3)
     base.update(kw)
     return TrainConfig(**base)
+
+
+def test_training_with_negative_pairs_validates_the_absence_separation(tmp_path):
+    out = train(_cfg(tmp_path / "neg", steps=2, batch_size=4, negatives=0.25, val_pairs=4))
+    val = out["final_val"]
+    assert math.isfinite(out["final_running"]["loss"])
+    # one negative of four validation pairs: the AUROC of the crop's largest logit, positives over negatives
+    assert 0.0 <= val["val_neg_auroc"] <= 1.0 and val["val_neg_max_logit"] < val["val_pos_max_logit"] + 100
+    with pytest.raises(EttrackError, match="negatives"):
+        _cfg(tmp_path / "bad", negatives=1.5).negative_pairs()
 
 
 def test_training_steps_checkpoint_and_resume(tmp_path):
@@ -352,10 +407,13 @@ def test_scale_jitter_and_shift_reach_the_pairs():
 def test_recipe_stages_chain():
     from ettrack.train.recipe import demo_stages
 
-    s1, s2 = demo_stages("OUT", threads=2)
+    s1, s2, s3 = demo_stages("OUT", threads=2)
     assert s1.init_checkpoint is None and s2.init_checkpoint == str(Path("OUT") / "stage1" / "weights.pth")
-    assert s1.seed != s2.seed  # stage 2 sees new pairs, not stage 1's again
-    assert s2.scale_jitter > s1.scale_jitter and s1.batch_size == s2.batch_size == 16
+    assert s3.init_checkpoint == str(Path("OUT") / "stage2" / "weights.pth")
+    assert len({s1.seed, s2.seed, s3.seed}) == 3  # every stage sees new pairs, not an earlier stage's again
+    assert s2.scale_jitter > s1.scale_jitter and s1.batch_size == s2.batch_size == s3.batch_size == 16
+    # negatives only in stage 3: one of each kind in every batch of 16
+    assert s1.negative_pairs() == s2.negative_pairs() == 0 and s3.negative_pairs() == len(synthetic.NEGATIVE_KINDS)
 
 
 def test_ship_writes_float16_with_the_demo_note(tmp_path):

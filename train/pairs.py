@@ -37,11 +37,16 @@ from .render import (
     uniquify,
 )
 
-__all__ = ["PAIR_STREAM", "PairConfig", "Pair", "pair_rng", "sample_pair", "make_pair", "crop_params", "search_side",
-           "box_to_crop"]
+__all__ = ["PAIR_STREAM", "NEGATIVE_KINDS", "PairConfig", "Pair", "pair_rng", "sample_pair", "make_pair", "crop_params",
+           "search_side", "box_to_crop"]
 
 # First entry of the seed sequences of training pairs: pairs and evaluation clips never share a stream.
 PAIR_STREAM = 0x7EA1
+
+#: The negative pairs' search frames (docs/training.md, "Negative pairs"): the target not in the frame, hidden
+#: completely by an occluder, replaced at its place by an object of another kind, or another scene altogether
+#: (a cut, DaSiamRPN's pairs from two videos). Their crops are taken where the target would be.
+NEGATIVE_KINDS = ("absent", "occluded", "replaced", "scene")
 
 
 # ----------------------------------------------------------------------------- crops
@@ -130,6 +135,8 @@ class Pair(NamedTuple):
     search_box: np.ndarray  # (4,) x1, y1, x2, y2 in search-crop px
     template_box: np.ndarray  # (4,) x1, y1, x2, y2 in template-crop px
     frame_boxes: np.ndarray  # (2, 4) the target's boxes in the template and search frames (xyxy)
+    negative: str | None = None  # one of NEGATIVE_KINDS: the search crop does not show the target (boxes: where
+    # it would be)
 
 
 def pair_rng(seed: int, index: int | Sequence[int] = ()) -> np.random.Generator:
@@ -182,8 +189,59 @@ def _occlude(
     draw(frame, sprite, Pose(ox + ow / 2, oy + oh / 2, ow, oh, float(rng.normal(0, 8))))
 
 
-def sample_pair(rng: np.random.Generator, cfg: PairConfig = PairConfig()) -> Pair:
-    """One training pair with everything that is known about it (see :class:`Pair`)."""
+def _cover(frame: np.ndarray, box: np.ndarray, rng: np.random.Generator, photo_prob: float,
+           avoid: Sequence[int] | None = None) -> None:
+    """Hide ``box`` completely (in place): an opaque upright rectangle 1.15 to 1.5 times its size, centred on it
+    to within 5 % of its side, so every pixel of the box is under it."""
+    x1, y1, x2, y2 = box
+    bw, bh = x2 - x1, y2 - y1
+    ow, oh = bw * rng.uniform(1.15, 1.5) + 2, bh * rng.uniform(1.15, 1.5) + 2
+    cx = (x1 + x2) / 2 + rng.uniform(-0.05, 0.05) * bw
+    cy = (y1 + y2) / 2 + rng.uniform(-0.05, 0.05) * bh
+    sprite = make_sprite(rng, ow, oh, photo_prob)
+    uniquify(sprite.image, avoid)
+    sprite.mask[:] = 255
+    draw(frame, sprite, Pose(cx, cy, ow, oh, 0.0))
+
+
+def _negative_search_frame(
+    frames: list[np.ndarray], target, pose1: Pose, rng: np.random.Generator, cfg: PairConfig, kind: str, bg_src: int,
+) -> np.ndarray | None:
+    """Make ``frames[1]`` a search frame of negative ``kind`` (in place); return where the target's box would be."""
+    fh, fw = frames[1].shape[:2]
+    if kind == "scene":
+        other, _ = appearance(rng, fh, fw, cfg.photo_prob, avoid=bg_src)
+        for _ in range(int(rng.integers(0, cfg.max_distractors + 1))):
+            dsize = math.sqrt(pose1.w * pose1.h) * float(np.exp(rng.normal(0, 0.35)))
+            da = uniform_log(rng, 1 / cfg.target_aspect, cfg.target_aspect)
+            dw, dh = dsize * math.sqrt(da), dsize / math.sqrt(da)
+            dx, dy = _place_distractor(rng, pose1, 2.2) if rng.random() < 0.7 else (pose1.cx, pose1.cy)
+            draw(other, make_sprite(rng, dw, dh, cfg.photo_prob), Pose(dx, dy, dw, dh, float(rng.normal(0, 12))))
+        frames[1] = uniquify(other, cfg.solid_colour)
+        return draw(other, target, pose1, alpha_only=True)
+    if kind == "absent":
+        return draw(frames[1], target, pose1, alpha_only=True)
+    if kind == "occluded":
+        box = draw(frames[1], target, pose1)
+        if box is not None:
+            _cover(frames[1], box, rng, cfg.photo_prob, cfg.solid_colour)
+        return box
+    if kind == "replaced":  # another kind of object where the target was: its own texture and silhouette
+        other = make_sprite(rng, pose1.w, pose1.h, cfg.photo_prob, avoid=bg_src)
+        uniquify(other.image, cfg.solid_colour)
+        return draw(frames[1], other, pose1._replace(angle=float(rng.normal(0, cfg.rotation))))
+    raise ValueError(f"unknown negative kind {kind!r} (one of {', '.join(NEGATIVE_KINDS)})")
+
+
+def sample_pair(rng: np.random.Generator, cfg: PairConfig = PairConfig(), negative: str | None = None) -> Pair:
+    """One training pair with everything that is known about it (see :class:`Pair`).
+
+    ``negative`` (one of :data:`NEGATIVE_KINDS`) makes the search frame one
+    that does not show the target; the crop is still taken where the target
+    would be, with the same jitter, so the negatives look like the positives
+    in every way but the target. A positive pair draws the same random
+    numbers whether or not negatives exist, so earlier stages are unchanged.
+    """
     fh, fw, w, h = _scene(rng, cfg)
     size = math.sqrt(w * h)
     margin = int(math.ceil(3 * cfg.camera_motion * size)) + 2
@@ -230,10 +288,13 @@ def sample_pair(rng: np.random.Generator, cfg: PairConfig = PairConfig()) -> Pai
     for fr in frames:  # with a solid-colour target, no other pixel has its colour
         uniquify(fr, cfg.solid_colour)
     box0 = draw(frames[0], target, pose0)
-    box1 = draw(frames[1], target, pose1)
+    if negative is None:
+        box1 = draw(frames[1], target, pose1)
+    else:
+        box1 = _negative_search_frame(frames, target, pose1, rng, cfg, negative, bg_src)
     if box0 is None or box1 is None:  # cannot happen with the clipping above; stay safe
-        return sample_pair(rng, cfg)
-    if rng.random() < cfg.occlusion_prob:
+        return sample_pair(rng, cfg, negative)
+    if negative != "occluded" and rng.random() < cfg.occlusion_prob:
         _occlude(frames[1], box1, rng, float(rng.uniform(0.1, cfg.max_occlusion)), cfg.photo_prob, cfg.solid_colour)
 
     pad = rt_crop.channel_means(frames[0])  # the tracker pads with the first frame's means
@@ -269,7 +330,7 @@ def sample_pair(rng: np.random.Generator, cfg: PairConfig = PairConfig()) -> Pai
         if gray:
             crop = cv2.cvtColor(cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY), cv2.COLOR_GRAY2BGR)
         crops.append(np.ascontiguousarray(crop))
-    return Pair(crops[0], crops[1], search_box, template_box, np.stack([box0, box1]))
+    return Pair(crops[0], crops[1], search_box, template_box, np.stack([box0, box1]), negative)
 
 
 def make_pair(rng: np.random.Generator, cfg: PairConfig = PairConfig()) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

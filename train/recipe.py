@@ -2,9 +2,11 @@
 
     python -m ettrack.train.recipe --out demo_weights [--threads 2] [--device auto]
 
-Two stages of :func:`ettrack.train.train.train` (the second, with a wider
-search-scale jitter, starts from the first's weights so that the box head
-learns to measure size), then the float16 demo checkpoint with
+Three stages of :func:`ettrack.train.train.train`, each starting from the
+previous one's weights: the second with a wider search-scale jitter, so that
+the box head learns to measure size; the third with negative pairs (a quarter
+of each batch), so that the score falls when the target is not in the crop.
+Then the float16 demo checkpoint with
 :data:`ettrack.model.DEMO_NOTE` inside, so every tool says these are demo
 weights. The stages, why there are two, and the record and timings of the
 shipped run: docs/training.md.
@@ -30,7 +32,7 @@ SHIP_CHECK_SEED = 424242  # held-out pairs for the float16 check (not a training
 
 
 def demo_stages(out_dir: str | Path, threads: int = 2, device: str = "auto", progress: bool = True) -> list[TrainConfig]:
-    """The two :class:`TrainConfig` of the recipe, in ``out_dir/stage1`` and ``out_dir/stage2``."""
+    """The three :class:`TrainConfig` of the recipe, in ``out_dir/stage1`` .. ``out_dir/stage3``."""
     out = Path(out_dir)
     common = dict(batch_size=16, threads=threads, device=device, progress=progress)
     stage1 = TrainConfig(out_dir=str(out / "stage1"), steps=450, seed=0, lr=0.01, warmup_lr=0.001, warmup_steps=50,
@@ -38,7 +40,11 @@ def demo_stages(out_dir: str | Path, threads: int = 2, device: str = "auto", pro
     stage2 = TrainConfig(out_dir=str(out / "stage2"), steps=2000, seed=1, lr=0.01, warmup_lr=0.002, warmup_steps=20,
                          final_lr=0.0005, scale_jitter=0.35, checkpoint_every=100,
                          init_checkpoint=str(Path(stage1.out_dir) / "weights.pth"), **common)
-    return [stage1, stage2]
+    # negatives: 4 of each 16 (SiamRPN++ / pysot use 20 %; 4 is one pair of each NEGATIVE_KINDS a batch)
+    stage3 = TrainConfig(out_dir=str(out / "stage3"), steps=300, seed=2, lr=0.005, warmup_lr=0.001, warmup_steps=20,
+                         final_lr=0.0005, scale_jitter=0.35, negatives=0.25, val_pairs=64, checkpoint_every=100,
+                         init_checkpoint=str(Path(stage2.out_dir) / "weights.pth"), **common)
+    return [stage1, stage2, stage3]
 
 
 def ship(trained: str | Path, out_path: str | Path, check_pairs: int = 8) -> dict:
@@ -72,7 +78,7 @@ def ship(trained: str | Path, out_path: str | Path, check_pairs: int = 8) -> dic
 
 def run_recipe(out_dir: str | Path, threads: int = 2, device: str = "auto", progress: bool = True,
                ship_to: str | Path | None = None) -> dict:
-    """Train both stages (resuming) and ship the result; returns the summary of each stage and the ship figures."""
+    """Train every stage (resuming) and ship the result; returns the summary of each stage and the ship figures."""
     out = Path(out_dir)
     summaries = {}
     stages = demo_stages(out, threads, device, progress)
@@ -87,7 +93,7 @@ def run_recipe(out_dir: str | Path, threads: int = 2, device: str = "auto", prog
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m ettrack.train.recipe", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", required=True, help="output folder (stage1/, stage2/, ettrack_demo.pth)")
+    ap.add_argument("--out", required=True, help="output folder (stage1/ .. stage3/, ettrack_demo.pth)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--device", default="auto")
     ap.add_argument("--ship-to", default=None, help="where to write the float16 checkpoint (default OUT/ettrack_demo.pth)")

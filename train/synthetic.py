@@ -30,6 +30,7 @@ from .clips import (
     write_reentry_clips,
 )
 from .pairs import (
+    NEGATIVE_KINDS,
     PAIR_STREAM,
     Pair,
     PairConfig,
@@ -57,6 +58,7 @@ from .render import (
 __all__ = [
     "PHOTO_NAMES",
     "PAIR_STREAM",
+    "NEGATIVE_KINDS",
     "CLIP_STREAM",
     "SHAPES",
     "Sprite",

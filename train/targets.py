@@ -20,6 +20,7 @@ __all__ = [
     "reg_label",
     "make_targets",
     "weighted_bce",
+    "hard_negative_bce",
     "iou_loss",
     "reg_iou_loss",
 ]
@@ -56,17 +57,23 @@ def reg_label(
 
 
 def make_targets(
-    boxes_xyxy: np.ndarray, score_size: int = 16, search_size: int = 256, stride: int = 16, radius: float = 16.0
+    boxes_xyxy: np.ndarray, score_size: int = 16, search_size: int = 256, stride: int = 16, radius: float = 16.0,
+    positive: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
-    """Targets of a batch of search boxes (B, 4): ``cls`` (B,S,S), ``reg`` (B,4,S,S), ``reg_weight`` (B,S,S)."""
+    """Targets of a batch of search boxes (B, 4): ``cls`` (B,S,S), ``reg`` (B,4,S,S), ``reg_weight`` (B,S,S).
+
+    Rows where ``positive`` (B,) is False are negative pairs (the target is
+    not in the crop): every cell a negative and no regression target, as
+    SiamRPN++ / DaSiamRPN label them.
+    """
     boxes = np.asarray(boxes_xyxy, dtype=np.float64).reshape(-1, 4)
     cls = np.stack([cls_label(b, score_size, search_size, stride, radius) for b in boxes])
     regs = [reg_label(b, score_size, search_size, stride) for b in boxes]
-    return {
-        "cls": cls,
-        "reg": np.stack([r for r, _ in regs]),
-        "reg_weight": np.stack([w for _, w in regs]),
-    }
+    reg_weight = np.stack([w for _, w in regs])
+    if positive is not None:
+        keep = np.asarray(positive, dtype=bool).reshape(-1, 1, 1)
+        cls, reg_weight = cls * keep, reg_weight * keep
+    return {"cls": cls, "reg": np.stack([r for r, _ in regs]), "reg_weight": reg_weight}
 
 
 def weighted_bce(logits: torch.Tensor, label: torch.Tensor) -> torch.Tensor:
@@ -83,6 +90,22 @@ def weighted_bce(logits: torch.Tensor, label: torch.Tensor) -> torch.Tensor:
         if bool(select.any()):
             loss = loss + 0.5 * F.binary_cross_entropy_with_logits(pred[select], lab[select])
     return loss
+
+
+def hard_negative_bce(logits: torch.Tensor, k: int = 9) -> torch.Tensor:
+    """BCE toward 0 of the ``k`` largest logits of each negative pair's map (``logits`` (B,1,S,S) or (B,S,S)).
+
+    In the batch-wide mean of :func:`weighted_bce` a negative crop's few
+    target-like cells (a look-alike, the object that replaced the target)
+    weigh 1 / (thousands of negatives); what the tracker reads is its peak.
+    This term trains that peak directly (hard-negative mining on the top
+    ``k`` cells, about the 3x3 block around it); 0 when there is no map.
+    """
+    if logits.shape[0] == 0:
+        return logits.sum() * 0.0
+    flat = logits.reshape(logits.shape[0], -1)
+    top = flat.topk(min(int(k), flat.shape[1]), dim=1).values
+    return F.softplus(top).mean()  # BCE with label 0 is softplus(logit)
 
 
 def iou_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

@@ -25,15 +25,15 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
-from ettrack.common.errors import EttrackError, MissingExtraError
+from ettrack.common.errors import EttrackError, InputError, MissingExtraError
 from ettrack.common.util import atomic_path, optional_import, write_atomic
 from ettrack.model import ETTrack, read_state_dict, save_checkpoint
 from ettrack.model.checkpoint import strip_module_prefix
 from ettrack.model.preprocess import normalise
 
-from .pairs import PairConfig, pair_rng, sample_pair
+from .pairs import NEGATIVE_KINDS, PairConfig, pair_rng, sample_pair
 from .render import photos_available
-from .targets import grid_points, make_targets, reg_iou_loss, weighted_bce
+from .targets import grid_points, hard_negative_bce, make_targets, reg_iou_loss, weighted_bce
 
 __all__ = ["TrainConfig", "PairBatches", "train", "lr_at", "latest_checkpoint", "box_iou", "peak_boxes", "pair_outputs",
            "run_cli", "main"]
@@ -61,6 +61,9 @@ class TrainConfig:
     cls_radius: float = 16.0  # positives: block distance to the target centre, search px
     scale_jitter: float = 0.18  # search side times U(1 - s, 1 + s) (Ocean / LightTrack: 0.18)
     shift: float = 64.0  # max shift of the target from the search-crop centre, search px (Ocean: 64)
+    negatives: float = 0.0  # fraction of each batch that are negative pairs (docs/training.md, "Negative pairs")
+    neg_weight: float = 1.0  # weight of the negative pairs' peak term (targets.hard_negative_bce); 0 = off
+    neg_topk: int = 9  # how many of a negative map's largest logits that term pushes down
     seed: int = 0
     checkpoint_every: int = 100
     keep_checkpoints: int = 2
@@ -77,6 +80,12 @@ class TrainConfig:
 
     def pair_config(self) -> PairConfig:
         return PairConfig(photo_prob=0.6 if self.photos else 0.0, scale_jitter=self.scale_jitter, shift=self.shift)
+
+    def negative_pairs(self) -> int:
+        """How many pairs of each batch are negative: the fraction of the batch, rounded."""
+        if not 0.0 <= self.negatives < 1.0:
+            raise InputError(f"--negatives must be a fraction in [0, 1), not {self.negatives}")
+        return int(round(self.negatives * self.batch_size))
 
 
 def lr_at(step: int, cfg: TrainConfig) -> float:
@@ -95,15 +104,20 @@ def lr_at(step: int, cfg: TrainConfig) -> float:
 class PairBatches(Dataset):
     """Batch ``step`` of the run: ``batch_size`` pairs, pair j drawn from ``pair_rng(seed, (step, j))``.
 
-    Items are dicts of numpy arrays: ``z`` (B,127,127,3) and ``x`` (B,256,256,3)
-    uint8 BGR, ``box`` (B,4) xyxy in search px, and the targets ``cls``,
-    ``reg``, ``reg_weight`` (:func:`.targets.make_targets`).
+    The last ``negatives`` pairs of each batch are negative pairs, their kinds
+    taken in turn from :data:`.pairs.NEGATIVE_KINDS` (pair j of step s is kind
+    ``(s + j) % 4``), so each kind is as frequent as the others. Items are
+    dicts of numpy arrays: ``z`` (B,127,127,3) and ``x`` (B,256,256,3) uint8
+    BGR, ``box`` (B,4) xyxy in search px, ``positive`` (B,) bool, and the
+    targets ``cls``, ``reg``, ``reg_weight`` (:func:`.targets.make_targets`).
     """
 
     def __init__(
-        self, seed: int, batch_size: int, length: int, pair_cfg: PairConfig, radius: float = 16.0, cache: bool = False
+        self, seed: int, batch_size: int, length: int, pair_cfg: PairConfig, radius: float = 16.0, cache: bool = False,
+        negatives: int = 0,
     ):
         self.seed, self.batch_size, self.length = int(seed), int(batch_size), int(length)
+        self.negatives = min(int(negatives), self.batch_size)
         self.pair_cfg, self.radius = pair_cfg, float(radius)
         self.score_size = round(pair_cfg.search_size / STRIDE)
         self._cache: dict[int, dict[str, np.ndarray]] | None = {} if cache else None
@@ -114,14 +128,21 @@ class PairBatches(Dataset):
     def __getitem__(self, step: int) -> dict[str, np.ndarray]:
         if self._cache is not None and int(step) in self._cache:
             return self._cache[int(step)]
-        pairs = [sample_pair(pair_rng(self.seed, (int(step), j)), self.pair_cfg) for j in range(self.batch_size)]
+        first_negative = self.batch_size - self.negatives
+        pairs = [
+            sample_pair(pair_rng(self.seed, (int(step), j)), self.pair_cfg,
+                        NEGATIVE_KINDS[(int(step) + j) % len(NEGATIVE_KINDS)] if j >= first_negative else None)
+            for j in range(self.batch_size)
+        ]
         boxes = np.stack([p.search_box for p in pairs]).astype(np.float32)
+        positive = np.array([p.negative is None for p in pairs])
         item = {
             "z": np.stack([p.template for p in pairs]),
             "x": np.stack([p.search for p in pairs]),
             "box": boxes,
+            "positive": positive,
         }
-        item.update(make_targets(boxes, self.score_size, self.pair_cfg.search_size, STRIDE, self.radius))
+        item.update(make_targets(boxes, self.score_size, self.pair_cfg.search_size, STRIDE, self.radius, positive))
         if self._cache is not None:
             self._cache[int(step)] = item
         return item
@@ -133,6 +154,10 @@ def losses(model: ETTrack, batch: dict[str, torch.Tensor], cfg: TrainConfig, dev
     x = normalise(batch["x"].to(device))
     cls, reg = model(z, x)
     l_cls = weighted_bce(cls, batch["cls"].to(device))
+    if "positive" in batch and cfg.neg_weight > 0:
+        negative = ~batch["positive"].to(device)
+        if bool(negative.any()):
+            l_cls = l_cls + cfg.neg_weight * hard_negative_bce(cls[negative], cfg.neg_topk)
     l_reg = reg_iou_loss(reg, batch["reg"].to(device), batch["reg_weight"].to(device))
     return cfg.cls_weight * l_cls + cfg.reg_weight * l_reg, l_cls, l_reg, cls, reg
 
@@ -166,23 +191,44 @@ def pair_outputs(model: ETTrack, pairs, device: torch.device | str = "cpu") -> t
     return model(z, x)
 
 
+def rank_auroc(high: np.ndarray, low: np.ndarray) -> float:
+    """P(a value of ``high`` > a value of ``low``), ties counted half (Mann-Whitney); 0.5 is chance."""
+    h, lo = np.asarray(high, np.float64).reshape(-1, 1), np.asarray(low, np.float64).reshape(1, -1)
+    if h.size == 0 or lo.size == 0:
+        return float("nan")
+    return float(((h > lo).sum() + 0.5 * (h == lo).sum()) / (h.size * lo.size))
+
+
 @torch.no_grad()
 def validate(model: ETTrack, val: PairBatches, cfg: TrainConfig, device: torch.device) -> dict[str, float]:
-    """Mean losses and peak-box IoU on the fixed validation pairs (model in eval mode, restored after)."""
+    """Mean losses and peak-box IoU on the fixed validation pairs (model in eval mode, restored after).
+
+    With negative pairs among them, the peak-box IoU is over the positive
+    pairs only, and ``val_neg_auroc`` says how well the largest cls logit of a
+    crop tells a positive pair from a negative one.
+    """
     was_training = model.training
     model.eval()
     tot = {"loss": 0.0, "cls": 0.0, "reg": 0.0}
-    ious = []
+    ious, peaks, pos = [], [], []
     for k in range(len(val)):
         b = {key: torch.from_numpy(v) for key, v in val[k].items()}
         loss, l_cls, l_reg, cls, reg = losses(model, b, cfg, device)
         for key, v in zip(tot, (loss, l_cls, l_reg), strict=True):
             tot[key] += float(v) / len(val)
-        ious.append(box_iou(peak_boxes(cls, reg, val.pair_cfg.search_size), b["box"].numpy().astype(np.float64)))
+        keep = b["positive"].numpy()
+        ious.append(box_iou(peak_boxes(cls, reg, val.pair_cfg.search_size), b["box"].numpy().astype(np.float64))[keep])
+        peaks.append(cls.reshape(cls.shape[0], -1).amax(1).cpu().numpy())
+        pos.append(keep)
     model.train(was_training)
-    iou = np.concatenate(ious)
-    return {**{f"val_{k}": round(v, 5) for k, v in tot.items()},
-            "val_peak_iou": round(float(iou.mean()), 4), "val_success50": round(float((iou > 0.5).mean()), 4)}
+    iou, peak, positive = np.concatenate(ious), np.concatenate(peaks), np.concatenate(pos)
+    out = {**{f"val_{k}": round(v, 5) for k, v in tot.items()},
+           "val_peak_iou": round(float(iou.mean()), 4), "val_success50": round(float((iou > 0.5).mean()), 4)}
+    if not positive.all():
+        out["val_neg_auroc"] = round(rank_auroc(peak[positive], peak[~positive]), 4)
+        out["val_neg_max_logit"] = round(float(np.median(peak[~positive])), 3)
+        out["val_pos_max_logit"] = round(float(np.median(peak[positive])), 3)
+    return out
 
 
 # ----------------------------------------------------------------------------- checkpoints
@@ -299,10 +345,11 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         return json.loads((out / "summary.json").read_text())
 
     pair_cfg = cfg.pair_config()
-    data = PairBatches(cfg.seed, cfg.batch_size, cfg.steps, pair_cfg, cfg.cls_radius)
+    data = PairBatches(cfg.seed, cfg.batch_size, cfg.steps, pair_cfg, cfg.cls_radius, negatives=cfg.negative_pairs())
     val_batch = max(1, min(cfg.batch_size, cfg.val_pairs))
+    val_negatives = int(round(cfg.negatives * val_batch))
     val = PairBatches(cfg.seed + VAL_SEED_OFFSET, val_batch, math.ceil(cfg.val_pairs / val_batch), pair_cfg,
-                      cfg.cls_radius, cache=True)
+                      cfg.cls_radius, cache=True, negatives=val_negatives)
     end = cfg.steps if cfg.stop_after <= 0 else min(cfg.steps, start + cfg.stop_after)
     loader = DataLoader(data, batch_size=None, sampler=range(start, end), num_workers=cfg.workers)
 
@@ -397,6 +444,10 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--scale-jitter", type=float, default=d.scale_jitter,
                     help="search-crop side times U(1 - s, 1 + s)")
     ap.add_argument("--shift", type=float, default=d.shift, help="max target shift in the search crop, px")
+    ap.add_argument("--neg-weight", type=float, default=d.neg_weight, help="weight of the negative pairs' peak term")
+    ap.add_argument("--neg-topk", type=int, default=d.neg_topk, help="largest logits of a negative map that term uses")
+    ap.add_argument("--negatives", type=float, default=d.negatives,
+                    help="fraction of each batch that are negative pairs (target absent, occluded, replaced, other scene)")
     ap.add_argument("--checkpoint-every", type=int, default=d.checkpoint_every)
     ap.add_argument("--log-every", type=int, default=d.log_every)
     ap.add_argument("--val-pairs", type=int, default=d.val_pairs)
