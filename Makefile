@@ -54,8 +54,8 @@ test: lint
 	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests (exit 5): nothing was checked" >&2; fi; \
 	exit $$rc
 
-# Demo weights that track: the two-stage synthetic-data recipe of ettrack.train.recipe (about
-# 2 h on 2 CPU cores; a GPU is used when present), then held-out evaluation clips (a disjoint seed
+# Demo weights that track: the three-stage synthetic-data recipe of ettrack.train.recipe (about
+# 2.5 h on 2 CPU cores; a GPU is used when present), then held-out evaluation clips (a disjoint seed
 # stream), the export and the tracker scored on them beside OpenCV's NanoTrack and VitTrack when
 # ../shared/peers is there. Resumable: rerunning goes on from each stage's last checkpoint.
 # The result is $(TRAIN_OUT)/ettrack_demo.pth; copy it to model/weights/ to make it the default.
