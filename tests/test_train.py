@@ -448,7 +448,8 @@ def test_half_refuses_values_beyond_float16(tmp_path):
 def test_shipped_demo_weights_measure_size():
     """The fix of the recipe's stage 2, checked on the shipped weights: the box head measures size.
 
-    Measured: slope 0.584, bias +0.068 (log), peak IoU 0.722, success@0.5 0.917 (stage 1 alone: slope -0.012).
+    Measured: slope 0.538, bias +0.050 (log), peak IoU 0.710, success@0.5 0.917 (the stage-3 weights; stage 2's:
+    0.584, +0.068, 0.722, 0.917; stage 1 alone: slope -0.012).
     """
     from ettrack.model import DEMO_WEIGHTS
     from ettrack.train.diagnose import size_response
