@@ -190,9 +190,6 @@ def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, thre
         if redetect and (onnx_dir is None or results_only):
             raise InputError("--redetect is an option of tracking with our tracker: give --onnx OUTDIR, without "
                              "--results-only (the report reads the statuses stored with the results)")
-        if ray_address is not None and (redetect or (own or recorded).quantity != "score"):
-            raise InputError("--redetect and --status-quantity other than score do not run with --ray yet (the "
-                             "Ray runner stores no statuses); run them locally")
         others = _parse_compare(compare, style)
         peer_specs = [parse_peer(v) for v in peers]
         if len({p.kind for p in peer_specs}) != len(peer_specs):

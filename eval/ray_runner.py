@@ -554,7 +554,7 @@ class RayRunner:
         self._count(res, layout.tracker)
         run = res.run
         if run.error is None:
-            layout.write(seq.name, run.boxes, run.times, run.scores)
+            layout.write(seq.name, run.boxes, run.times, run.scores, run.statuses, run.reacquired)
             self.written += 1
             self.progress.done_frames += res.frames
         else:

@@ -277,7 +277,12 @@ def _drive(args) -> None:
     sequences = load_dataset(args.dataset, "otb").sequences
     jobs = []
     if args.onnx:
-        jobs.append(("ettrack", EttrackFactory(args.onnx, args.threads)))
+        from ettrack.common.params import StatusParams
+
+        status = StatusParams(*(float(v) for v in args.status.split(",")[:2]), int(args.status.split(",")[2])) \
+            if args.status else None
+        jobs.append(("ettrack", EttrackFactory(args.onnx, args.threads, status=status,
+                                               redetect_budget=args.redetect_budget)))
     for value in args.peer:
         spec = parse_peer(value)
         jobs.append((spec.kind, PeerFactory(spec)))
@@ -308,6 +313,8 @@ def main(argv: list[str] | None = None) -> None:
     d.add_argument("--threads", type=int, default=1)
     d.add_argument("--lost-after", type=float, default=45.0)
     d.add_argument("--force", action="store_true")
+    d.add_argument("--status", help="LOST_BELOW,TRACK_ABOVE,FRAMES for our tracker (default: the export's)")
+    d.add_argument("--redetect-budget", type=int, default=None, help="re-detection on, with this budget")
     args = p.parse_args(argv)
     {"wait": _wait, "drive": _drive}[args.cmd](args)
 

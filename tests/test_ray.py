@@ -195,6 +195,31 @@ def test_cluster_run_equals_local_run(ray_cluster: RayCluster, demo_export: Path
     assert sum(n["frames"] for n in nodes) == len(trackers) * sum(b - a for a, b in CLIPS.values())
 
 
+#: Thresholds that make the demo tracker lost at once (every score is below 0.9995), so re-detection runs.
+FORCE_LOST = "0.9995,0.9999,1"
+
+
+def test_cluster_run_with_redetect_stores_the_local_statuses(ray_cluster: RayCluster, demo_export: Path,
+                                                             clips: Path, tmp_path: Path) -> None:
+    """--redetect on a cluster: the same boxes, scores, statuses and re-acquisition flags as the local runner."""
+    from ettrack.common.params import StatusParams
+
+    local = tmp_path / "LOCAL"
+    status = StatusParams(*(float(v) for v in FORCE_LOST.split(",")[:2]), int(FORCE_LOST.split(",")[2]))
+    factory = EttrackFactory(str(demo_export), 1, status=status, redetect_budget=1)
+    runs = list(run_sequences(factory, load_dataset(clips, "otb").sequences, ResultLayout(local, "ettrack")))
+    assert all(r.error is None for r in runs), [r.error for r in runs]
+    results = tmp_path / "RESULTS"
+    drive(ray_cluster, demo_export, clips, results, tmp_path / "runs.jsonl", "--status", FORCE_LOST,
+          "--redetect-budget", "1")
+    assert_same_boxes(results, local, "ettrack", CLIPS)
+    for name in CLIPS:
+        ref = ResultLayout(local, "ettrack").status_path(name)
+        ours = ResultLayout(results, "ettrack").status_path(name)
+        assert ref.is_file() and "lost" in ref.read_text(), name  # the thresholds did make it lost
+        assert ours.read_bytes() == ref.read_bytes(), f"{name}: statuses differ from the local run"
+
+
 def test_token_authentication_is_on(ray_cluster: RayCluster, tmp_path: Path) -> None:
     """A driver with another token is turned away (Ray's own message), with exit 2 from the runner."""
     wrong = tmp_path / "wrong_token"
