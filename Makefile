@@ -12,10 +12,10 @@ setup: $(STAMP)
 
 # torch is pinned through constraints.txt (its CPU build, torch==2.13.0+cpu), not in pyproject.toml.
 # Every extra, for the tests: the suite generates clips with the training generator (its skimage photographs
-# included), runs ettrack-vot, the Ray runner and the OpenVINO backend.
+# included), runs ettrack-vot, the Ray runner, the OpenVINO backend and NNCF (the OpenVINO-native int8 model).
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet -c constraints.txt -e '.[export,dev,plot,vot,openvino,ray,train]'
+	$(PY) -m pip install --quiet -c constraints.txt -e '.[export,dev,plot,vot,openvino,nncf,ray,train]'
 	touch $(STAMP)
 
 # What the demo needs and no more: the runtime and the export extra (torch's CPU build, onnx). A venv that

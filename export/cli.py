@@ -45,6 +45,10 @@ def require_export_extra() -> None:
 @click.option("--int8-full", "int8_full", is_flag=True,
               help="Also write the full-int8 variant (convs and MatMuls int8, onnxruntime QLinear ops; docs/int8.md), "
                    "calibrated like --int8; ettrack-track --precision int8_full runs it.")
+@click.option("--openvino-int8", "openvino_int8", is_flag=True,
+              help="Also write the OpenVINO-native int8 model (NNCF, the nncf extra; docs/openvino.md), calibrated "
+                   "like --int8; --backend openvino --precision int8 then runs it. Opt-in: on the CPUs measured it "
+                   "does not pay (docs/int8.md), and it adds minutes to the export.")
 @click.option("--calibration", "calibration", multiple=True, metavar="SPEC",
               help="Calibration clip for --int8 / --int8-full (repeatable): a sequence folder (img/ + groundtruth_rect.txt or "
                    "groundtruth.txt), or PATH@x,y,w,h for a video or image folder and the first frame's box. "
@@ -59,7 +63,7 @@ def require_export_extra() -> None:
               help="Then check every precision this backend offers here (openvino: fp32, bf16 where the CPU has "
                    "native bf16, int8 with --int8) against onnxruntime fp32 and record the figures in the manifest, "
                    "as the first load would (repeatable).")
-def main(paths: tuple[Path, ...], no_verify: bool, color: str, int8: bool, int8_full: bool,
+def main(paths: tuple[Path, ...], no_verify: bool, color: str, int8: bool, int8_full: bool, openvino_int8: bool,
          calibration: tuple[str, ...], int8_check: tuple[str, ...], calibration_frames: int | None, verify_backends: tuple[str, ...]) -> None:
     """Export an E.T.Track checkpoint to template.onnx + search.onnx + manifest.json in OUT_DIR.
 
@@ -88,11 +92,16 @@ def main(paths: tuple[Path, ...], no_verify: bool, color: str, int8: bool, int8_
 
             import_openvino()
         sources = None
-        if calibration and not (int8 or int8_full):
-            raise ExportError("--calibration is only used with --int8 or --int8-full")
+        quantized = int8 or int8_full or openvino_int8
+        if calibration and not quantized:
+            raise ExportError("--calibration is only used with --int8, --int8-full or --openvino-int8")
         if int8_check and not (int8 or int8_full):
             raise ExportError("--int8-check is only used with --int8 or --int8-full")
-        if int8 or int8_full:
+        if openvino_int8:  # a missing extra is reported now, not after the export
+            from .int8.openvino_int8 import require_nncf
+
+            require_nncf()
+        if quantized:
             from .int8 import CalibrationSource, default_calibration_sources
 
             # Checked before the fp32 export, so a bad clip fails in a second, not after it.
@@ -115,6 +124,15 @@ def main(paths: tuple[Path, ...], no_verify: bool, color: str, int8: bool, int8_
                     done = "".join(f" and its {v} variant" for v in variants)
                     raise ExportError(f"{name} variant not added ({e}); the fp32 export in {out_dir}{done} is "
                                       "complete") from None
+            if openvino_int8:
+                from .int8.openvino_int8 import OPENVINO_INT8, build_openvino_int8
+
+                try:
+                    variants[OPENVINO_INT8] = build_openvino_int8(out_dir, sources, max_frames=calibration_frames)
+                except EttrackError as e:
+                    done = "".join(f" and its {v} variant" for v in variants)
+                    raise ExportError(f"{OPENVINO_INT8} variant not added ({e}); the fp32 export in {out_dir}{done} "
+                                      "is complete") from None
         checked = [verify_backend(out_dir, name, precision) for name in dict.fromkeys(verify_backends)
                    for precision in BACKEND_PRECISIONS[name] if (name, precision) != REFERENCE]
     except EttrackError as e:

@@ -248,11 +248,13 @@ def previous_files(out_dir: Path) -> dict[str, dict[str, str]]:
             continue
         for role in ("template", "search"):
             spec = entry.get(role)
-            name = spec.get("file") if isinstance(spec, dict) else None
-            sha = spec.get("sha256") if isinstance(spec, dict) else None
-            if (isinstance(name, str) and isinstance(sha, str) and name == Path(name).name
-                    and not name.startswith(".") and name != MANIFEST_NAME):
-                found.setdefault(name, {"sha256": sha, "what": what})
+            # a graph's file, and an OpenVINO IR's weights file beside its .xml
+            for ref in (spec, spec.get("weights")) if isinstance(spec, dict) else ():
+                name = ref.get("file") if isinstance(ref, dict) else None
+                sha = ref.get("sha256") if isinstance(ref, dict) else None
+                if (isinstance(name, str) and isinstance(sha, str) and name == Path(name).name
+                        and not name.startswith(".") and name != MANIFEST_NAME):
+                    found.setdefault(name, {"sha256": sha, "what": what})
     return found
 
 

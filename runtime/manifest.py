@@ -39,7 +39,7 @@ FORMAT_VERSION = 1
 EXPORT_ID_KEY = "ettrack.export_id"
 GRAPH_ROLE_KEY = "ettrack.graph"
 #: The ettrack-export flag that adds each variant ettrack builds (named in the error for a missing variant).
-VARIANT_FLAGS = {"int8": "--int8", "int8_full": "--int8-full"}
+VARIANT_FLAGS = {"int8": "--int8", "int8_full": "--int8-full", "openvino_int8": "--openvino-int8"}
 # Exports made by ettrack 0.1 stored the tracker's sizes under the authors' names.
 LEGACY_PARAM_NAMES = {"exemplar_size": "template_size", "instance_size": "search_size",
                       "small_instance_size": "small_search_size"}

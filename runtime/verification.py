@@ -116,9 +116,16 @@ def environment(backend: str, loaded: Any) -> dict[str, Any]:
 
 
 def _graphs(loaded: Any, precision: str) -> dict[str, str]:
-    variant = "int8" if precision == "int8" else "fp32"  # bf16 runs the fp32 graphs with bf16 arithmetic
+    """The checksums of the graphs this load runs (a record holds for them only): the backend's own variant
+    (OpenVINO's int8 may be the NNCF model), else the precision's, else fp32 (bf16 runs the fp32 graphs with
+    bf16 arithmetic); an IR's weights file counts too."""
+    variant = getattr(loaded, "variant", None) or (precision if precision in loaded.manifest.variants else "fp32")
     t, s = loaded.manifest.graphs_for(variant)
-    return {"template": t.sha256, "search": s.sha256}
+    out = {"template": t.sha256, "search": s.sha256}
+    weights = ((loaded.manifest.raw.get("variants", {}).get(variant) or {}).get("search") or {}).get("weights")
+    if weights:
+        out["search_weights"] = weights["sha256"]
+    return out
 
 
 def _bound(raw: dict[str, Any], precision: str) -> float | None:

@@ -64,7 +64,7 @@ from .checks import tracking_agreement
 from .quantization import QuantizationError
 from .selection import NODE_GROUPS, node_groups
 
-__all__ = ["DEFAULT_NNCF_CONFIG", "OPENVINO_INT8", "RELATIVE_BOUND", "SEARCH_IR_STEM", "NNCFConfig",
+__all__ = ["DEFAULT_NNCF_CONFIG", "OPENVINO_INT8", "require_nncf", "RELATIVE_BOUND", "SEARCH_IR_STEM", "NNCFConfig",
            "build_openvino_int8", "fold_constants", "int8_op_counts", "quantize_search", "record_variant",
            "relative_parity"]
 
@@ -132,6 +132,12 @@ DEFAULT_NNCF_CONFIG = NNCFConfig()
 
 def _nncf() -> Any:
     return optional_import("nncf", "nncf", "the OpenVINO int8 model (NNCF)")
+
+
+def require_nncf() -> None:
+    """Raise :class:`~ettrack.common.errors.MissingExtraError`, naming the ``nncf`` extra, where NNCF is not
+    installed: ``ettrack-export --openvino-int8`` asks before the fp32 export, not minutes after it."""
+    _nncf()
 
 
 def fold_constants(model: Any) -> Any:
