@@ -21,11 +21,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from click.testing import CliRunner
 
 from ettrack.common.geometry import iou
 from ettrack.common.params import StatusParams
 from ettrack.runtime import Tracker
 from ettrack.runtime.boxes import read_init_file
+from ettrack.runtime.cli import main as track_main
 from ettrack.runtime.sources import list_images, read_capture
 from ettrack.runtime.status import status_sequence
 
@@ -129,15 +131,22 @@ def _track_cpp(tool: Path, export: Path, folder: Path, boxes, out: Path, *extra:
     return boxes_out, records
 
 
+def _recorded_status(export: Path) -> StatusParams:
+    """The status thresholds ``export``'s manifest records (the demo export: ``ettrack.model.DEMO_STATUS``)."""
+    return StatusParams.from_dict(json.loads((export / "manifest.json").read_text())["status"])
+
+
 def test_boxes_scores_and_statuses_equal_the_python_runtime(cpp_tool, demo_export, orbit_png, tmp_path):
-    """ettrack-track-cpp against Tracker on OpenVINO fp32, the same frames, threads and status thresholds."""
+    """ettrack-track-cpp against Tracker on OpenVINO fp32, the same frames and threads, and neither given status
+    thresholds: both must run with the export's recorded ones (docs/cpp.md, "Status thresholds")."""
+    from ettrack.model import DEMO_STATUS  # torch: demo_export has skipped where it is absent
+
     folder, frames, box = orbit_png
-    # thresholds inside the demo weights' score range on this clip, so the status changes and the rule is exercised
-    status = StatusParams(lost_below=0.99, track_above=0.995, frames=2)
-    got, records = _track_cpp(cpp_tool, demo_export, folder, [box], tmp_path / "cpp", "--lost-below", "0.99",
-                              "--track-above", "0.995", "--status-frames", "2")
-    tracker = Tracker.from_export(demo_export, backend="openvino", precision="fp32", threads=THREADS, verify=False,
-                                  status=status)
+    recorded = _recorded_status(demo_export)
+    assert recorded == DEMO_STATUS
+    got, records = _track_cpp(cpp_tool, demo_export, folder, [box], tmp_path / "cpp")
+    tracker = Tracker.from_export(demo_export, backend="openvino", precision="fp32", threads=THREADS, verify=False)
+    assert tracker.status_params == recorded
     tracker.init(frames[0], box)
     results = [tracker.update(f) for f in frames[1:]]
     want = np.array([box] + [r.box for r in results])
@@ -147,9 +156,43 @@ def test_boxes_scores_and_statuses_equal_the_python_runtime(cpp_tool, demo_expor
     assert np.abs(scores - np.array([r.score for r in results])).max() <= SCORE_TOL
     statuses = [rec["statuses"][0] for rec in records]
     assert statuses == ["tracking"] + [r.status for r in results]
-    assert statuses == status_sequence([float("nan")] + [r.score for r in results], status)
-    assert len(set(statuses)) > 1, "the thresholds should make the status change on this clip"
+    values = [float("nan")] + [r.score for r in results]
+    assert statuses == status_sequence(values, recorded)
+    # the demo weights' scores on this clip make the recorded rule change the status, and the compiled-in
+    # defaults (0.85/0.95/3) would give another sequence: a tool that ignored the record fails here
+    assert len(set(statuses)) > 1, "the recorded thresholds should make the status change on this clip"
+    assert statuses != status_sequence(values, StatusParams()), "the defaults cannot be told from the record here"
     assert [rec["frame"] for rec in records] == list(range(len(frames)))
+
+
+# Frames of the bundled clip the --status-frames test tracks: the demo weights' first dip below the recorded
+# track_above (0.934) is at frame 11 (0.835, also below the default lost_below 0.85), so 20 frames hold a run that
+# frames=1 reports and frames=3 does not, and that the defaults' levels call lost; the asserts check it.
+STATUS_FRAMES_CLIP = 20
+
+
+def test_one_status_option_keeps_the_other_recorded_values(cpp_tool, demo_export, orbit_png, tmp_path):
+    """``--status-frames 1`` alone replaces only the run length (ettrack-track's status_over): the same option
+    given to ettrack-track (OpenVINO fp32, the same frames and threads) gives the same statuses, frame by frame."""
+    folder, _frames, box = orbit_png
+    _got, records = _track_cpp(cpp_tool, demo_export, folder, [box], tmp_path / "cpp", "--status-frames", "1",
+                               "--max-frames", str(STATUS_FRAMES_CLIP))
+    py_json = tmp_path / "py.jsonl"
+    r = CliRunner().invoke(track_main, ["--onnx", str(demo_export), str(folder), "--bbox", _box_arg(box), "--json",
+                                        str(py_json), "--backend", "openvino", "--precision", "fp32", "--threads",
+                                        str(THREADS), "--status-frames", "1", "--max-frames", str(STATUS_FRAMES_CLIP),
+                                        "--no-verify", "--no-progress"])
+    assert r.exit_code == 0, r.output
+    py = [json.loads(line) for line in py_json.read_text().splitlines()]
+    statuses = [rec["statuses"][0] for rec in records]
+    assert statuses == [rec["statuses"][0] for rec in py]
+    values = [float("nan")] + [rec["scores"][0] for rec in records[1:]]
+    recorded = _recorded_status(demo_export)
+    one = StatusParams(recorded.lost_below, recorded.track_above, 1)
+    assert statuses == status_sequence(values, one)
+    # the option took effect, and the levels are the recorded ones, not the defaults'
+    assert statuses != status_sequence(values, recorded)
+    assert statuses != status_sequence(values, StatusParams(frames=1))
 
 
 def test_three_targets_equal_three_single_runs(cpp_tool, demo_export, orbit_png, tmp_path):
@@ -230,6 +273,16 @@ def _broken_exports(export_copy, demo_export: Path, tmp: Path) -> dict[str, Path
     raw["tracker"]["lr"] = "fast"
     (tracker_key / "manifest.json").write_text(json.dumps(raw))
     out["tracker value"] = tracker_key
+    record_key = export_copy(demo_export, tmp / "status_key")
+    raw = json.loads((record_key / "manifest.json").read_text())
+    raw["status"]["speed"] = 1
+    (record_key / "manifest.json").write_text(json.dumps(raw))
+    out["status record key"] = record_key
+    record_range = export_copy(demo_export, tmp / "status_range")
+    raw = json.loads((record_range / "manifest.json").read_text())
+    raw["status"]["lost_below"] = raw["status"]["track_above"] + 0.01
+    (record_range / "manifest.json").write_text(json.dumps(raw))
+    out["status record range"] = record_range
     missing_graph = export_copy(demo_export, tmp / "nograph")
     (missing_graph / "search.onnx").unlink()
     out["graph missing"] = missing_graph
@@ -273,6 +326,19 @@ def test_bad_input_is_one_line_and_exit_2(cpp_tool, demo_export, export_copy, or
     }
     for what, args in cases.items():
         _assert_refused(_run([cpp_tool, "--onnx", demo_export, *args]), what, out)
+    # the recorded track_above (0.934) and a --lost-below above it: the combined values are refused, as ettrack-track
+    recorded = _recorded_status(demo_export)
+    _assert_refused(_run([cpp_tool, "--onnx", demo_export, folder, *good, "--lost-below",
+                          str(recorded.track_above + 0.01)]), "--lost-below above the recorded track_above", out)
+    # a valid record for a quantity the C++ runtime does not compute: refused, naming the Python runtime
+    logit = export_copy(demo_export, tmp_path / "logit")
+    raw = json.loads((logit / "manifest.json").read_text())
+    raw["status"] = {"lost_below": -2.0, "track_above": 1.5, "frames": 3, "quantity": "logit"}
+    (logit / "manifest.json").write_text(json.dumps(raw))
+    for extra in ([], ["--lost-below", "-1", "--track-above", "2"]):  # the options keep the recorded quantity
+        r = _run([cpp_tool, "--onnx", logit, folder, *good, *extra])
+        _assert_refused(r, "a logit status record", out)
+        assert "'logit'" in r.stderr and "Python runtime" in r.stderr, r.stderr
     # bf16 where the CPU (here: oneDNN capped to AVX2, as on an AMD Zen 3) has no native bf16
     env = {**os.environ, "ONEDNN_MAX_CPU_ISA": "AVX2"}
     r = _run([cpp_tool, "--onnx", demo_export, folder, *good, "--precision", "bf16"], env=env)

@@ -1,6 +1,8 @@
 // manifest.json read and checked as runtime/manifest.py's load_manifest: nothing taken on trust.
 #include "ettrack/manifest.hpp"
 
+#include <algorithm>
+#include <climits>
 #include <cmath>
 #include <fstream>
 #include <set>
@@ -9,6 +11,7 @@
 #include <nlohmann/json.hpp>
 
 #include "ettrack/errors.hpp"
+#include "status.hpp"
 #include "track_math.hpp"
 
 namespace ettrack {
@@ -28,6 +31,14 @@ const std::pair<GraphSpec, GraphSpec>& Manifest::graphs_for(const std::string& v
                                                 "); ettrack-export --int8 adds the int8 variant");
     }
     return it->second;
+}
+
+StatusParams Manifest::default_status() const {
+    if (status_quantity != "score")
+        throw Error(ErrorKind::Unavailable,
+                    "this export records status thresholds for the quantity '" + status_quantity +
+                        "', which only the Python runtime computes (ettrack-track); the C++ runtime reads the score");
+    return status.value_or(StatusParams());
 }
 
 namespace {
@@ -106,6 +117,43 @@ TrackerConstants tracker_params(const std::string& path, const json& tracker) {
     p.lr = values["lr"];
     p.min_size = values["min_size"];
     return p;
+}
+
+// The optional "status" record (common/params.py StatusParams.from_dict): the keys it names replace the defaults,
+// an unknown key, a wrong type or a bad combination is refused.
+void read_status(const std::string& path, const json& raw, Manifest& m) {
+    if (!raw.contains("status") || raw["status"].is_null()) return;
+    const json& record = raw["status"];
+    const std::string bad = path + ": the export's manifest records invalid status thresholds: ";
+    if (!record.is_object()) fail(bad + "status = " + record.dump() + " is not an object");
+    static const std::set<std::string> keys = {"lost_below", "track_above", "frames", "quantity"};
+    for (const auto& [key, v] : record.items())
+        if (!keys.count(key)) fail(bad + "unknown status parameter '" + key + "'");
+    StatusParams p;
+    std::string quantity = "score";
+    for (const auto& [key, v] : record.items()) {
+        if (key == "quantity") {
+            if (!v.is_string()) fail(bad + "quantity = " + v.dump() + " is not a string");
+            quantity = v.get<std::string>();
+        } else if (key == "frames") {
+            if (!Rule{true, 1, double(INT_MAX)}.holds(v))
+                fail(bad + "frames = " + v.dump() + " is not allowed: a whole number >= 1");
+            p.frames = static_cast<int>(v.get<double>());
+        } else {
+            if (!v.is_number()) fail(bad + key + " = " + v.dump() + " is not a number");
+            (key == "lost_below" ? p.lost_below : p.track_above) = v.get<double>();
+        }
+    }
+    const auto& known = detail::status_quantities();
+    if (std::find(known.begin(), known.end(), quantity) == known.end()) {
+        std::string names;
+        for (const auto& q : known) names += (names.empty() ? "" : ", ") + q;
+        fail(bad + "status quantity '" + quantity + "' is not one of: " + names);
+    }
+    const std::string problem = detail::status_problem(p, quantity);
+    if (!problem.empty()) fail(bad + problem);
+    m.status = p;
+    m.status_quantity = quantity;
 }
 
 int whole(const std::string& path, const std::string& key, const json& v) {
@@ -243,6 +291,7 @@ Manifest load_manifest(const std::filesystem::path& dir, bool verify_files, cons
     } catch (const json::exception& e) {
         fail("manifest " + path + " is missing or has a malformed entry: " + e.what());
     }
+    read_status(path, raw, m);
     if (m.color != "bgr" && m.color != "rgb") fail(path + ": unknown pixel colour order '" + m.color + "'");
     check_sizes(path, m, raw);
     if (verify_files) {

@@ -55,11 +55,19 @@ cv::Mat prepare_frame(const cv::Mat& frame) {
     return f.isContinuous() ? f : f.clone();
 }
 
+// The caller's parameters with their status thresholds checked (ErrorKind::Input), before any graph is compiled.
+const MultiTracker::Params& checked(const MultiTracker::Params& p) {
+    const std::string problem = p.status ? detail::status_problem(*p.status) : "";
+    if (!problem.empty()) throw Error(ErrorKind::Input, problem);
+    return p;
+}
+
 }  // namespace
 
 struct MultiTracker::Impl {
     detail::OpenVINOGraphs graphs;
     Params params;
+    StatusParams status_params;  // params.status, else the export's (Manifest::default_status)
     bool flip = false;  // the graphs take RGB: crops are flipped after cropping, as the Python runtime does
     std::vector<Vec2> center, size;
     std::vector<int> instance;
@@ -72,14 +80,13 @@ struct MultiTracker::Impl {
     StepTiming timing;
     std::vector<unsigned char> buffer;
 
-    Impl(const std::filesystem::path& dir, const Params& p) : graphs(dir, p.precision, p.threads), params(p) {
+    Impl(const std::filesystem::path& dir, const Params& p)
+        : graphs(dir, p.precision, p.threads),
+          params(p),
+          status_params(p.status ? *p.status : graphs.manifest().default_status()) {
         flip = graphs.manifest().color != "bgr";
         feature_len = 1;
         for (size_t d : graphs.feature_shape()) feature_len *= d;
-        const auto& s = p.status;
-        if (!(0.0 <= s.lost_below && s.lost_below <= s.track_above && s.track_above <= 1.0))
-            throw Error(ErrorKind::Input, "status thresholds need 0 <= lost_below <= track_above <= 1");
-        if (s.frames < 1) throw Error(ErrorKind::Input, "status frames must be a whole number >= 1");
     }
 
     const TrackerConstants& c() const { return graphs.manifest().params; }
@@ -109,7 +116,7 @@ struct MultiTracker::Impl {
 };
 
 MultiTracker::MultiTracker(const std::filesystem::path& export_dir, const Params& params)
-    : impl_(std::make_unique<Impl>(export_dir, params)) {}
+    : impl_(std::make_unique<Impl>(export_dir, checked(params))) {}
 MultiTracker::MultiTracker(const std::filesystem::path& export_dir) : MultiTracker(export_dir, Params()) {}
 MultiTracker::~MultiTracker() = default;
 MultiTracker::MultiTracker(MultiTracker&&) noexcept = default;
@@ -140,7 +147,7 @@ void MultiTracker::init(const cv::Mat& input, const std::vector<cv::Rect2d>& box
     m.features = m.graphs.template_features(batch, boxes.size());
     m.size = size;
     m.instance = instance;
-    m.status.assign(boxes.size(), detail::StatusFilter(m.params.status));
+    m.status.assign(boxes.size(), detail::StatusFilter(m.status_params));
     m.initialised = true;
 }
 
@@ -201,6 +208,7 @@ const TrackerConstants& MultiTracker::constants() const { return impl_->c(); }
 std::vector<int> MultiTracker::search_sizes() const { return impl_->instance; }
 int MultiTracker::num_targets() const { return static_cast<int>(impl_->center.size()); }
 StepTiming MultiTracker::last_timing() const { return impl_->timing; }
+const StatusParams& MultiTracker::status_params() const { return impl_->status_params; }
 
 Tracker::Tracker(const std::filesystem::path& export_dir, const Params& params) : multi_(export_dir, params) {}
 

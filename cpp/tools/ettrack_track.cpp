@@ -50,7 +50,8 @@ const char* kUsage =
     "  --realtime / --every-frame  newest frame (default for cameras and URLs) or every frame\n"
     "  --open-timeout S      give up opening a stream URL after this long (default 5)\n"
     "  --read-timeout S      a stream that delivers no frame for this long has ended (default 5)\n"
-    "  --lost-below X, --track-above X, --status-frames N   the lost-target status thresholds (0.85, 0.95, 3)\n"
+    "  --lost-below X, --track-above X, --status-frames N   the lost-target status thresholds; each one given\n"
+    "                        replaces only its own value of the export's recorded ones (else 0.85, 0.95, 3)\n"
     "  --timing              print where an update spends its time (crops, network, decoding) on stderr\n"
     "  --no-progress         accepted for ettrack-track's command lines (there is no progress bar)\n";
 
@@ -64,7 +65,8 @@ struct Options {
     long max_frames = -1;
     std::optional<bool> realtime;
     double open_timeout = 5.0, read_timeout = 5.0;
-    ettrack::StatusParams status;
+    std::optional<double> lost_below, track_above;  // the status options given (status_over in runtime/cli_options.py)
+    std::optional<int> status_frames;
     bool timing = false;
 };
 
@@ -133,11 +135,11 @@ Options parse_args(int argc, char** argv) {
         } else if (a == "--read-timeout") {
             o.read_timeout = parse_real(a, arg(), 1e-9, 1e9);
         } else if (a == "--lost-below") {
-            o.status.lost_below = parse_real(a, arg(), 0, 1);
+            o.lost_below = parse_real(a, arg(), -HUGE_VAL, HUGE_VAL);
         } else if (a == "--track-above") {
-            o.status.track_above = parse_real(a, arg(), 0, 1);
+            o.track_above = parse_real(a, arg(), -HUGE_VAL, HUGE_VAL);
         } else if (a == "--status-frames") {
-            o.status.frames = static_cast<int>(parse_int(a, arg(), 1));
+            o.status_frames = static_cast<int>(parse_int(a, arg(), 1));
         } else if (a == "--timing") {
             o.timing = true;
         } else if (a == "--no-progress") {
@@ -151,11 +153,19 @@ Options parse_args(int argc, char** argv) {
     }
     if (!have_onnx) throw Error(ErrorKind::Input, "missing option --onnx DIR (" + std::string(kProg) + " --help)");
     if (o.input.empty()) throw Error(ErrorKind::Input, "missing argument INPUT (" + std::string(kProg) + " --help)");
-    if (!(o.status.lost_below <= o.status.track_above))
-        throw Error(ErrorKind::Input, "status thresholds need 0 <= lost_below <= track_above <= 1, got lost_below=" +
-                                          std::to_string(o.status.lost_below) +
-                                          ", track_above=" + std::to_string(o.status.track_above));
     return o;
+}
+
+// The export's recorded thresholds with the status options given in their place, as ettrack-track's status_over;
+// none given: nullopt (the tracker takes the record). A non-score record is refused either way (the options keep
+// its quantity, which only the Python runtime computes); the tracker checks the combined values.
+std::optional<ettrack::StatusParams> status_over(const Options& o) {
+    ettrack::StatusParams s = ettrack::load_manifest(o.onnx, false).default_status();
+    if (!o.lost_below && !o.track_above && !o.status_frames) return std::nullopt;
+    s.lost_below = o.lost_below.value_or(s.lost_below);
+    s.track_above = o.track_above.value_or(s.track_above);
+    s.frames = o.status_frames.value_or(s.frames);
+    return s;
 }
 
 // Boxes from --bbox (repeatable) or --init-file, else the sequence folder's own ground-truth file.
@@ -233,13 +243,14 @@ int main(int argc, char** argv) {
     int code = 0;
     try {
         const Options o = parse_args(argc, argv);
+        const std::optional<ettrack::StatusParams> status = status_over(o);
         source = ettrack::tool::open_input(o.input, o.realtime, o.open_timeout, o.read_timeout);
         std::vector<cv::Rect2d> boxes = initial_boxes(o);
         for (auto& b : boxes) b = ettrack::validate_box(b, source->width(), source->height());
         ettrack::MultiTracker::Params params;
         params.precision = o.precision;
         params.threads = o.threads;
-        params.status = o.status;
+        params.status = status;
         ettrack::MultiTracker tracker(o.onnx, params);
         if (tracker.manifest().weights_note)
             std::cerr << kProg << ": note: " << *tracker.manifest().weights_note << "\n";

@@ -11,7 +11,7 @@ enum class ErrorKind {
     Input,        // an unusable frame, option, file or video (InputError)
     Box,          // a box that cannot start tracking (BoxError)
     ModelFile,    // an export folder that is missing, corrupt or does not match its manifest (ModelFileError)
-    Unavailable,  // a precision this export or this CPU cannot run (BackendUnavailableError)
+    Unavailable,  // a precision this export or CPU cannot run, a status quantity only Python computes
 };
 
 inline const char* to_string(ErrorKind kind) {

@@ -46,6 +46,15 @@ struct GraphSpec {
     std::vector<TensorSpec> outputs;
 };
 
+// The lost-target signal's thresholds on the score (common/params.py StatusParams with quantity "score"): `lost`
+// after `frames` updates in a row below lost_below, `tracking` again after `frames` at or above track_above.
+// These defaults (0.2's rule) are for an export that records no thresholds of its own.
+struct StatusParams {
+    double lost_below = 0.85;
+    double track_above = 0.95;
+    int frames = 3;
+};
+
 struct Manifest {
     std::string export_id;
     GraphSpec template_graph;
@@ -58,6 +67,13 @@ struct Manifest {
     std::optional<std::string> weights_note;  // what the exported checkpoint says of itself
     // precision variant -> (template, search); "fp32" is always there
     std::map<std::string, std::pair<GraphSpec, GraphSpec>> variants;
+    // The status thresholds the export records for its weights ("status"), if any, and the quantity they read.
+    std::optional<StatusParams> status;
+    std::string status_quantity = "score";
+
+    // What a tracker runs with when its caller gives no thresholds: the recorded ones, else StatusParams().
+    // ErrorKind::Unavailable when they are for a quantity other than "score": only the Python runtime computes it.
+    StatusParams default_status() const;
 
     // The graphs of a variant ("fp32", "int8"); ErrorKind::Unavailable when the export has none.
     const std::pair<GraphSpec, GraphSpec>& graphs_for(const std::string& variant) const;

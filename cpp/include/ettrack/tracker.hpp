@@ -8,6 +8,7 @@
 
 #include <filesystem>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -17,13 +18,6 @@
 #include "ettrack/manifest.hpp"
 
 namespace ettrack {
-
-// The lost-target signal's thresholds (common/params.py, StatusParams).
-struct StatusParams {
-    double lost_below = 0.85;
-    double track_above = 0.95;
-    int frames = 3;
-};
 
 enum class Status { Tracking, Uncertain, Lost };
 const char* to_string(Status status);  // "tracking", "uncertain", "lost"
@@ -47,7 +41,9 @@ public:
     struct Params {
         std::string precision = "fp32";  // "fp32", "bf16" (CPUs with native bf16) or "int8" (export --int8)
         int threads = 0;                 // inference threads; 0: OpenVINO's choice
-        StatusParams status;
+        // The lost-target thresholds (StatusParams, manifest.hpp); none: the export's recorded ones, else the
+        // defaults (Manifest::default_status). Thresholds given replace the whole record.
+        std::optional<StatusParams> status;
     };
 
     // Opens an ettrack-export folder: manifest checks, graphs read and compiled. Throws ettrack::Error.
@@ -67,6 +63,7 @@ public:
     std::vector<int> search_sizes() const;  // per target: 256, or 288 for small targets
     int num_targets() const;
     StepTiming last_timing() const;
+    const StatusParams& status_params() const;  // the thresholds in use (given, or the export's)
 
 private:
     struct Impl;
@@ -84,6 +81,7 @@ public:
     const Manifest& manifest() const { return multi_.manifest(); }
     int search_size() const { return multi_.search_sizes().at(0); }
     StepTiming last_timing() const { return multi_.last_timing(); }
+    const StatusParams& status_params() const { return multi_.status_params(); }
 
 private:
     MultiTracker multi_;
