@@ -54,7 +54,7 @@ def require_export_extra() -> None:
                    "groundtruth.txt), or PATH@x,y,w,h for a video or image folder and the first frame's box. "
                    "Default: the clip bundled with ettrack (ettrack.runtime.data.BUNDLED_CLIP), from any folder.")
 @click.option("--int8-check", "int8_check", multiple=True, metavar="SPEC",
-              help="With --int8 / --int8-full: also track this clip (same syntax as --calibration; repeatable) with "
+              help="With --int8 / --int8-full / --openvino-int8: also track this clip (same syntax as --calibration; repeatable) with "
                    "each variant's tracker and the fp32 one and record their IoU in the manifest "
                    "(tracking_held_out): agreement on clips the calibration never saw.")
 @click.option("--calibration-frames", type=click.IntRange(min=2), default=None,
@@ -95,8 +95,8 @@ def main(paths: tuple[Path, ...], no_verify: bool, color: str, int8: bool, int8_
         quantized = int8 or int8_full or openvino_int8
         if calibration and not quantized:
             raise ExportError("--calibration is only used with --int8, --int8-full or --openvino-int8")
-        if int8_check and not (int8 or int8_full):
-            raise ExportError("--int8-check is only used with --int8 or --int8-full")
+        if int8_check and not quantized:
+            raise ExportError("--int8-check is only used with --int8, --int8-full or --openvino-int8")
         if openvino_int8:  # a missing extra is reported now, not after the export
             from .int8.openvino_int8 import require_nncf
 
@@ -128,7 +128,8 @@ def main(paths: tuple[Path, ...], no_verify: bool, color: str, int8: bool, int8_
                 from .int8.openvino_int8 import OPENVINO_INT8, build_openvino_int8
 
                 try:
-                    variants[OPENVINO_INT8] = build_openvino_int8(out_dir, sources, max_frames=calibration_frames)
+                    variants[OPENVINO_INT8] = build_openvino_int8(out_dir, sources, max_frames=calibration_frames,
+                                                                  check_sources=checks)
                 except EttrackError as e:
                     done = "".join(f" and its {v} variant" for v in variants)
                     raise ExportError(f"{OPENVINO_INT8} variant not added ({e}); the fp32 export in {out_dir}{done} "

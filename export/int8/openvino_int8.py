@@ -353,6 +353,7 @@ def build_openvino_int8(
     frame_step: int = 1,
     holdout_every: int = 5,
     check_tracking: bool = True,
+    check_sources: Sequence[CalibrationSource | str | os.PathLike] = (),
     threads: int | None = None,
     record: bool = True,
     progress: Progress = stderr_progress,
@@ -366,7 +367,9 @@ def build_openvino_int8(
     outside :data:`RELATIVE_BOUND` or with non-finite outputs is a
     :class:`QuantizationError` and nothing is written. Returns the variant
     entry (``record=False``: the IR is written and the entry returned, the
-    manifest left to the caller: pass it to :func:`record_variant`).
+    manifest left to the caller: pass it to :func:`record_variant`). ``check_sources``:
+    clips the calibration never saw, tracked by both and recorded apart
+    (``tracking_held_out``), as ``add_int8_variant`` records them.
     """
     _nncf(), import_openvino()  # a missing extra is named before any work
     export_dir = Path(export_dir)
@@ -375,6 +378,7 @@ def build_openvino_int8(
     sources = [s if isinstance(s, CalibrationSource) else CalibrationSource.parse(s) for s in specs]
     if max_frames is not None:
         sources = [s if s.max_frames is not None else replace(s, max_frames=max_frames) for s in sources]
+    held_out = [s if isinstance(s, CalibrationSource) else CalibrationSource.parse(s) for s in check_sources]
     names = [t.name for t in manifest.search.inputs]
     fp32 = GraphPair.load(export_dir, SessionConfig(threads=threads))
     steps, total = iter(range(1, 5)), 4
@@ -415,6 +419,11 @@ def build_openvino_int8(
                 entry["tracking"] = {"note": "NNCF int8 vs fp32 tracker on the calibration clips (not held out); "
                                      "mean/min_iou: free-running, step_*: one update from the fp32 tracker's state",
                                      **tracking_agreement(fp32, candidate, sources)}
+            if held_out:
+                entry["tracking_held_out"] = {"note": "NNCF int8 vs fp32 tracker on clips not used for calibration "
+                                              "(--int8-check); mean/min_iou: free-running, step_*: one update from "
+                                              "the fp32 tracker's state",
+                                              **tracking_agreement(fp32, candidate, held_out)}
             del candidate
         progress(f"      NNCF int8 vs fp32 on {figures['count']} cases: cls max abs {figures['cls_max_abs']:.3g} "
                  f"({figures['cls_relative']:.1%} of fp32's range), reg {figures['reg_max_abs']:.3g} px "
