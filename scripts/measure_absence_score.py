@@ -25,6 +25,7 @@ import numpy as np
 
 from ettrack.common.geometry import iou
 from ettrack.common.params import StatusParams
+from ettrack.common.stats import auroc
 from ettrack.common.util import write_atomic
 from ettrack.runtime import redetect as rd
 from ettrack.runtime import track_math as tm
@@ -47,24 +48,6 @@ class Recording:
         cls_, reg = self.backend.search_maps(features, crops)
         self.calls.append((np.array(cls_), np.array(reg), crops.shape[1]))
         return cls_, reg
-
-
-def auroc(present: np.ndarray, absent: np.ndarray) -> float:
-    """P(a present frame's value > an absent one's), ties half (Mann-Whitney); 0.5 is chance."""
-    v = np.concatenate([present, absent])
-    v = np.where(np.isfinite(v), v, -np.inf)
-    order = np.argsort(v, kind="mergesort")
-    ranks = np.empty(len(v))
-    sv = v[order]
-    i = 0
-    while i < len(v):  # average ranks over ties
-        j = i
-        while j + 1 < len(v) and sv[j + 1] == sv[i]:
-            j += 1
-        ranks[order[i:j + 1]] = (i + j) / 2 + 1
-        i = j + 1
-    n1, n0 = len(present), len(absent)
-    return float((ranks[:n1].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))
 
 
 def track(out: Path, onnx: Path, count: int, first_seed: int, frames: int, threads: int) -> dict:

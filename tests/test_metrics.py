@@ -486,3 +486,15 @@ def test_auc_monotone_when_predictions_improve(seed, n) -> None:
         assert s1.auc >= s0.auc
         assert s1.precision >= s0.precision
         assert s1.ao >= s0.ao - 1e-12
+
+
+def test_auroc_hand_computed():
+    """Mann-Whitney by hand: the share of (high, low) pairs ordered right, ties half, non-finite lowest."""
+    from ettrack.common.stats import auroc
+
+    assert auroc([3.0, 4.0], [1.0, 2.0]) == 1.0 and auroc([1.0, 2.0], [3.0, 4.0]) == 0.0
+    # pairs (2>1), (2=2: half), (0<1), (0<2): 1.5 of 4
+    assert auroc([2.0, 0.0], [1.0, 2.0]) == 1.5 / 4
+    # NaN ranks below every finite value and ties with -inf
+    assert auroc([float("nan")], [0.0]) == 0.0 and auroc([float("nan")], [float("-inf")]) == 0.5
+    assert math.isnan(auroc([], [1.0]))

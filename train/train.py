@@ -26,6 +26,7 @@ from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
 from ettrack.common.errors import EttrackError, InputError, MissingExtraError
+from ettrack.common.stats import auroc
 from ettrack.common.util import atomic_path, optional_import, write_atomic
 from ettrack.model import ETTrack, read_state_dict, save_checkpoint
 from ettrack.model.checkpoint import strip_module_prefix
@@ -191,14 +192,6 @@ def pair_outputs(model: ETTrack, pairs, device: torch.device | str = "cpu") -> t
     return model(z, x)
 
 
-def rank_auroc(high: np.ndarray, low: np.ndarray) -> float:
-    """P(a value of ``high`` > a value of ``low``), ties counted half (Mann-Whitney); 0.5 is chance."""
-    h, lo = np.asarray(high, np.float64).reshape(-1, 1), np.asarray(low, np.float64).reshape(1, -1)
-    if h.size == 0 or lo.size == 0:
-        return float("nan")
-    return float(((h > lo).sum() + 0.5 * (h == lo).sum()) / (h.size * lo.size))
-
-
 @torch.no_grad()
 def validate(model: ETTrack, val: PairBatches, cfg: TrainConfig, device: torch.device) -> dict[str, float]:
     """Mean losses and peak-box IoU on the fixed validation pairs (model in eval mode, restored after).
@@ -225,7 +218,7 @@ def validate(model: ETTrack, val: PairBatches, cfg: TrainConfig, device: torch.d
     out = {**{f"val_{k}": round(v, 5) for k, v in tot.items()},
            "val_peak_iou": round(float(iou.mean()), 4), "val_success50": round(float((iou > 0.5).mean()), 4)}
     if not positive.all():
-        out["val_neg_auroc"] = round(rank_auroc(peak[positive], peak[~positive]), 4)
+        out["val_neg_auroc"] = round(auroc(peak[positive], peak[~positive]), 4)
         out["val_neg_max_logit"] = round(float(np.median(peak[~positive])), 3)
         out["val_pos_max_logit"] = round(float(np.median(peak[positive])), 3)
     return out
