@@ -186,7 +186,7 @@ def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, thre
         recorded = manifest_status(load_manifest(onnx_dir, verify_files=False)) if has_manifest else None
         own = status_over(recorded, lost_below, track_above, status_frames, status_quantity) if recorded else None
         status = status_params(lost_below, track_above, status_frames, status_quantity)  # peers, --results-only
-        recorded = recorded or status
+        ours_status = own or recorded or status  # what our tracker runs with, and is scored with
         if redetect and (onnx_dir is None or results_only):
             raise InputError("--redetect is an option of tracking with our tracker: give --onnx OUTDIR, without "
                              "--results-only (the report reads the statuses stored with the results)")
@@ -243,7 +243,7 @@ def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, thre
             # ours: scored with the thresholds it tracked with
             ours_now = tname == name and onnx_dir is not None
             ts, fails = score_tracker(tname, layout, load.sequences, mode, frozenset(n for n, _ in failures),
-                                      (own or recorded) if ours_now else status)
+                                      ours_status if ours_now else status)
             scored.append(ts)
             failures += fails
         tags = {s.name: list(s.tags) for s in load.sequences}
