@@ -129,17 +129,19 @@ def run_tracking(
     max_frames: int | None,
     progress: bool,
     summary: Summary,
+    mkdirs: bool = False,
 ) -> None:
     """Track through ``source``; every output line is written (and flushed) as its frame is done.
 
+    ``mkdirs`` (``--mkdirs``) goes to the writers: one folder rule with :func:`check_output_folders`.
     ``summary`` is updated in place frame by frame, so it stays right when Ctrl-C cuts the run short.
     Every source gives its images the same way (``images()``); a :class:`LiveStream`'s ``last``
     frame gives each record's stream index, capture time and latency.
     """
     with contextlib.ExitStack() as stack:
-        boxes_out = stack.enter_context(BoxWriter(output, len(boxes))) if output else None
-        json_out = stack.enter_context(JsonlWriter(json_path)) if json_path else None
-        video_out = VideoWriter(video_path, source.fps, source.frame_size) if video_path else None
+        boxes_out = stack.enter_context(BoxWriter(output, len(boxes), mkdirs=mkdirs)) if output else None
+        json_out = stack.enter_context(JsonlWriter(json_path, mkdirs=mkdirs)) if json_path else None
+        video_out = VideoWriter(video_path, source.fps, source.frame_size, mkdirs=mkdirs) if video_path else None
         if video_out is not None:
             stack.callback(video_out.close)
         total = source.length if max_frames is None else min(source.length or max_frames, max_frames)
@@ -278,7 +280,8 @@ def main(onnx_dir: Path, input_spec: str, bboxes: tuple[str, ...], init_file: Pa
         weights_note_once(getattr(graphs, "manifest", None), say)
         if not any(outputs.values()):
             say("note: no --output, --json or --output-video: the boxes are not written, only the summary line")
-        run_tracking(tracker, source, boxes, output, json_path, output_video, max_frames, not no_progress, summary)
+        run_tracking(tracker, source, boxes, output, json_path, output_video, max_frames, not no_progress, summary,
+                     mkdirs)
     except EttrackError as e:
         say(f"error: {e}")
         sys.exit(e.exit_code)

@@ -22,6 +22,7 @@ from ettrack.common.errors import InputError
 from ettrack.common.params import STATUS_QUANTITIES, RedetectParams, StatusParams
 from ettrack.common.util import ettrack_version, write_atomic
 
+from .results import prepare_output_folder
 from .session import BACKENDS, PRECISIONS
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -144,37 +145,26 @@ def progress_option(f: F) -> F:
 
 
 def mkdirs_option(f: F) -> F:
-    """``--mkdirs`` (argument ``mkdirs``): create the missing folders of the output files (else a missing one is an
+    """``--mkdirs`` (argument ``mkdirs``): create the missing folders of the output paths (else a missing one is an
     error, so a typo in a path is not a new folder tree)."""
     return click.option("--mkdirs", is_flag=True,
-                        help="Create the missing parent folders of the output files (without it a missing folder "
+                        help="Create the missing parent folders of the output paths (without it a missing folder "
                              "is an error).")(f)
 
 
 def check_output_folders(outputs: Mapping[str, Path | None], mkdirs: bool = False) -> None:
-    """Every output file's folder exists (or, with ``mkdirs``, is created) and is a folder, before any work starts.
+    """Every output path's folder exists (or, with ``mkdirs``, is created) and is a folder, before any work starts.
 
     ``outputs`` maps the option (``"--output"``) to its path or ``None``. A
     missing folder is an :class:`InputError` naming the option and ``--mkdirs``:
     writing into ``/new/dir/`` because of a mistyped path would scatter results
     where the user does not look, and failing after the tracking would lose them.
+    The rule is the result writers' own (:func:`ettrack.runtime.results.prepare_output_folder`),
+    applied here early; the tools then pass ``mkdirs`` on to the writers.
     """
     for option, path in outputs.items():
-        if path is None:
-            continue
-        parent = Path(path).parent
-        blocker = next((p for p in (parent, *parent.parents) if p.exists()), None)
-        if blocker is not None and not blocker.is_dir():
-            raise InputError(f"cannot write {option} {path}: {blocker} is a file, not a folder")
-        if parent.is_dir():
-            continue
-        if not mkdirs:
-            raise InputError(f"cannot write {option} {path}: folder {parent} does not exist "
-                             "(create it, or give --mkdirs)")
-        try:
-            parent.mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            raise InputError(f"cannot create folder {parent} for {option} {path}: {e.strerror or e}") from None
+        if path is not None:
+            prepare_output_folder(path, mkdirs, what=f"{option} {path}", hint="give --mkdirs")
 
 
 #: Folder under the user's cache (:func:`ettrack.runtime.verification.cache_dir`) of the exports whose note was said.

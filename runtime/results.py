@@ -28,8 +28,15 @@ on the frame the tracker jumped to a re-detected target) and ``"searched"``
 (per target, the crops ``[x, y, w, h]`` searched beyond the local window on
 that frame; ``[]`` while tracking).
 
-Opening an output creates missing parent folders; failure to create or open
-raises :class:`~ettrack.common.errors.InputError` naming the path.
+Folders: one rule for the API and the command-line tools
+(:func:`prepare_output_folder`). An output goes into a folder that exists;
+a missing one is created only when the caller asks (``mkdirs=True``, which
+``--mkdirs`` passes through), else it is an
+:class:`~ettrack.common.errors.InputError` naming the path, so a mistyped
+path never becomes a new folder tree. The tools check their outputs' folders
+before any work (``check_output_folders``) with the same function. Failure
+to create or open an output is an :class:`~ettrack.common.errors.InputError`
+naming the path.
 """
 
 from __future__ import annotations
@@ -52,6 +59,7 @@ __all__ = [
     "VideoWriter",
     "draw_boxes",
     "format_box_line",
+    "prepare_output_folder",
     "redetect_record",
     "COLORS",
     "LOST_COLOR",
@@ -79,19 +87,34 @@ LOST_COLOR: tuple[int, int, int] = (128, 128, 128)
 VIDEO_FOURCC: dict[str, str] = {".mp4": "mp4v", ".m4v": "mp4v", ".mov": "mp4v", ".avi": "MJPG"}
 
 
-def _prepare_parent(path: Path) -> None:
+def prepare_output_folder(path: str | Path, mkdirs: bool = False, what: str | None = None,
+                          hint: str = "pass mkdirs=True") -> None:
+    """The folder ``path`` is written into exists, or is created when ``mkdirs``; else an :class:`InputError`.
+
+    The one rule for every output (module docstring): the writers apply it
+    when they open, the tools before any work (``check_output_folders``).
+    ``what`` names the output in the message (default ``output PATH``, a tool
+    gives ``--json PATH``), ``hint`` how to ask for the folder.
+    """
+    path = Path(path)
+    what = what or f"output {path}"
     parent = path.parent
+    existing = next((p for p in (parent, *parent.parents) if p.exists()), None)
+    if existing is not None and not existing.is_dir():
+        raise InputError(f"cannot write {what}: {existing} is a file, not a folder")
+    if parent.is_dir():
+        return
+    if not mkdirs:
+        raise InputError(f"cannot write {what}: folder {parent} does not exist (create it, or {hint})")
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        blocker = next((a for a in (parent, *parent.parents) if a.exists() and not a.is_dir()), None)
-        reason = f"{blocker} is a file, not a folder" if blocker is not None else (exc.strerror or str(exc))
-        raise InputError(f"cannot create folder {parent} for output {path}: {reason}") from None
+        raise InputError(f"cannot create folder {parent} for {what}: {exc.strerror or exc}") from None
 
 
-def _open_text(path: str | Path) -> tuple[Path, IO[str]]:
+def _open_text(path: str | Path, mkdirs: bool) -> tuple[Path, IO[str]]:
     p = Path(path)
-    _prepare_parent(p)
+    prepare_output_folder(p, mkdirs)
     try:
         fh = open(p, "w", encoding="utf-8", newline="\n")
     except OSError as exc:
@@ -115,10 +138,10 @@ def format_box_line(boxes: Sequence[Sequence[float]]) -> str:
 
 
 class _TextWriter:
-    """Shared line-writing/flushing/closing of the text writers."""
+    """Shared line-writing/flushing/closing of the text writers (``mkdirs``: :func:`prepare_output_folder`)."""
 
-    def __init__(self, path: str | Path) -> None:
-        self.path, self._fh = _open_text(path)
+    def __init__(self, path: str | Path, mkdirs: bool = False) -> None:
+        self.path, self._fh = _open_text(path, mkdirs)
         self.lines_written = 0
         self.closed = False
 
@@ -150,14 +173,14 @@ class BoxWriter(_TextWriter):
 
     ``write`` must get exactly ``n_targets`` boxes each time so every line has
     ``4 * n_targets`` values; anything else is a programming error
-    (``ValueError``).
+    (``ValueError``). ``mkdirs``: create a missing folder (module docstring).
     """
 
-    def __init__(self, path: str | Path, n_targets: int = 1) -> None:
+    def __init__(self, path: str | Path, n_targets: int = 1, mkdirs: bool = False) -> None:
         if n_targets < 1:
             raise ValueError("n_targets must be >= 1")
         self.n_targets = n_targets
-        super().__init__(path)
+        super().__init__(path, mkdirs)
 
     def write(self, boxes: Sequence[Sequence[float]]) -> None:
         """Append one frame: the boxes of all targets, in target order."""
@@ -180,7 +203,7 @@ def redetect_record(results: Sequence[Any]) -> dict[str, Any]:
 
 
 class JsonlWriter(_TextWriter):
-    """Per-frame JSON Lines records for ``--json FILE`` (format in module docstring)."""
+    """Per-frame JSON Lines records for ``--json FILE`` (format in module docstring; ``mkdirs`` as there)."""
 
     def write(
         self,
@@ -219,7 +242,8 @@ class VideoWriter:
     crash. ``fps`` ``None`` or non-positive (image folders, some cameras)
     falls back to ``default_fps``. Frames of another size than ``frame_size``
     (``(width, height)``) are resized, because cv2 would silently drop them;
-    gray/BGRA frames are converted to BGR.
+    gray/BGRA frames are converted to BGR. ``mkdirs``: create a missing folder
+    (module docstring).
     """
 
     def __init__(
@@ -228,6 +252,7 @@ class VideoWriter:
         fps: float | None,
         frame_size: tuple[int, int],
         default_fps: float = 30.0,
+        mkdirs: bool = False,
     ) -> None:
         self.path = Path(path)
         ext = self.path.suffix.lower()
@@ -240,7 +265,7 @@ class VideoWriter:
         self.frame_size = (w, h)
         self.fps = float(fps) if fps is not None and math.isfinite(fps) and fps > 0 else float(default_fps)
         self.fourcc = VIDEO_FOURCC[ext]
-        _prepare_parent(self.path)
+        prepare_output_folder(self.path, mkdirs)
         self._writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*self.fourcc), self.fps, self.frame_size)
         if not self._writer.isOpened():
             self._writer.release()

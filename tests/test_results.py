@@ -29,8 +29,8 @@ from .bounds import FPS_REL
 
 
 def test_box_writer_single_target(tmp_path: Path) -> None:
-    p = tmp_path / "out" / "deeper" / "bag.txt"  # parents are created
-    with BoxWriter(p, 1) as w:
+    p = tmp_path / "out" / "deeper" / "bag.txt"  # parents are created when asked
+    with BoxWriter(p, 1, mkdirs=True) as w:
         w.write([(1, 2, 3, 4)])
         w.write([(1.23456, -0.00001, 100.5, 7.0)])
         assert w.lines_written == 2
@@ -76,7 +76,7 @@ def test_format_box_line_rejects_bad_box() -> None:
 
 def test_jsonl_writer(tmp_path: Path) -> None:
     p = tmp_path / "sub" / "track.jsonl"
-    with JsonlWriter(p) as w:
+    with JsonlWriter(p, mkdirs=True) as w:
         w.write(0, [(1, 2, 3, 4)])
         assert len(p.read_text().splitlines()) == 1  # flushed
         w.write(np.int64(1), [np.array([1.123456, 2, 3, 4])], scores=[np.float32(0.5)], time_ms=12.34567)
@@ -102,6 +102,49 @@ def test_output_parent_is_a_file(tmp_path: Path) -> None:
             make()
 
 
+WRITERS = {
+    "BoxWriter": lambda path, mkdirs: BoxWriter(path, mkdirs=mkdirs),
+    "JsonlWriter": lambda path, mkdirs: JsonlWriter(path, mkdirs=mkdirs),
+    "VideoWriter": lambda path, mkdirs: VideoWriter(path, 10, (32, 32), mkdirs=mkdirs),
+}
+
+
+@pytest.mark.parametrize("writer", sorted(WRITERS))
+def test_missing_folder_is_created_only_when_asked(tmp_path: Path, writer: str) -> None:
+    """The API's rule is the tools': a missing folder is an error naming it (nothing created), mkdirs=True makes it."""
+    make = WRITERS[writer]
+    target = tmp_path / "new" / "dir" / ("v.avi" if writer == "VideoWriter" else "out.txt")
+    with pytest.raises(InputError) as info:
+        make(target, False)
+    assert str(info.value) == (f"cannot write output {target}: folder {target.parent} does not exist "
+                               "(create it, or pass mkdirs=True)")
+    assert not (tmp_path / "new").exists()
+    w = make(target, True)
+    w.close()
+    assert target.is_file()
+
+
+def test_one_folder_rule_for_the_writers_and_the_tools(tmp_path: Path) -> None:
+    """check_output_folders (the tools, before any work) and the writers refuse and create alike."""
+    from ettrack.runtime.cli_options import check_output_folders
+
+    target = tmp_path / "a" / "b" / "out.txt"
+    with pytest.raises(InputError) as tool:
+        check_output_folders({"--output": target})
+    with pytest.raises(InputError) as api:
+        BoxWriter(target)
+    assert str(tool.value) == str(api.value).replace("output", "--output", 1).replace("pass mkdirs=True",
+                                                                                     "give --mkdirs")
+    check_output_folders({"--output": target}, mkdirs=True)
+    assert target.parent.is_dir() and not target.exists()
+    (tmp_path / "file").write_text("x")
+    under_file = tmp_path / "file" / "sub" / "out.txt"
+    for call in (lambda: check_output_folders({"--output": under_file}, mkdirs=True),
+                 lambda: BoxWriter(under_file, mkdirs=True)):
+        with pytest.raises(InputError, match=f"{tmp_path / 'file'} is a file, not a folder"):
+            call()
+
+
 def test_output_is_a_folder(tmp_path: Path) -> None:
     with pytest.raises(InputError, match=r"cannot write output file"):
         BoxWriter(tmp_path)
@@ -117,6 +160,8 @@ def test_output_not_writable(tmp_path: Path) -> None:
             BoxWriter(ro / "a.txt")
         with pytest.raises(InputError, match=str(ro)):
             BoxWriter(ro / "new" / "a.txt")
+        with pytest.raises(InputError, match=f"cannot create folder {ro / 'new'}"):
+            BoxWriter(ro / "new" / "a.txt", mkdirs=True)
         with pytest.raises(InputError, match=str(ro)):
             VideoWriter(ro / "a.avi", 10, (32, 32))
     finally:
@@ -129,7 +174,7 @@ def test_output_not_writable(tmp_path: Path) -> None:
 @pytest.mark.parametrize("ext", ["avi", "mp4"])
 def test_video_writer_round_trip(tmp_path: Path, ext: str) -> None:
     p = tmp_path / "vis" / f"out.{ext}"
-    with VideoWriter(p, 12.0, (64, 48)) as vw:
+    with VideoWriter(p, 12.0, (64, 48), mkdirs=True) as vw:
         assert vw.fourcc == ("MJPG" if ext == "avi" else "mp4v")
         for i in range(6):
             vw.write(np.full((48, 64, 3), 20 * i, np.uint8))
