@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import numbers
+import re
 from dataclasses import asdict, dataclass, fields
 
 
@@ -36,6 +38,16 @@ class TrackerParams:
 #: ImageNet statistics in RGB order: the reference normalises RGB crops with them (x / 255 - mean) / std.
 IMAGENET_MEAN_RGB: tuple[float, float, float] = (0.485, 0.456, 0.406)
 IMAGENET_STD_RGB: tuple[float, float, float] = (0.229, 0.224, 0.225)
+
+
+def is_real(value: object) -> bool:
+    """A real number, not a bool (``True`` is an ``int`` to Python) nor a string: a threshold as a record holds it."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def is_integer(value: object) -> bool:
+    """An integer (Python's or numpy's), not a bool nor a float: a count as a record holds it."""
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 
 
 #: The numbers read off a search crop's score map that the lost-target status can threshold
@@ -74,8 +86,12 @@ class StatusParams:
     quantity: str = "score"
 
     def __post_init__(self) -> None:
-        if self.quantity not in STATUS_QUANTITIES:
+        if not isinstance(self.quantity, str) or self.quantity not in STATUS_QUANTITIES:
             raise ValueError(f"status quantity {self.quantity!r} is not one of: {', '.join(STATUS_QUANTITIES)}")
+        for name in ("lost_below", "track_above"):
+            value = getattr(self, name)
+            if not is_real(value):
+                raise ValueError(f"status {name} must be a number, got {value!r}")
         lo, hi = float(self.lost_below), float(self.track_above)
         bounded = self.quantity in BOUNDED_QUANTITIES
         if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi and (not bounded or (0.0 <= lo and hi <= 1.0))):
@@ -84,19 +100,59 @@ class StatusParams:
                 f"status thresholds for {self.quantity!r} need {rule}, "
                 f"got lost_below={self.lost_below}, track_above={self.track_above}"
             )
-        if int(self.frames) != self.frames or self.frames < 1:
-            raise ValueError(f"status frames must be a whole number >= 1, got {self.frames}")
+        if not is_integer(self.frames) or self.frames < 1:
+            raise ValueError(f"status frames must be a whole number >= 1, got {self.frames!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict) -> "StatusParams":
-        """From :meth:`to_dict`'s keys (an export manifest's ``"status"``); unknown keys are an error."""
+        """From :meth:`to_dict`'s keys (an export manifest's ``"status"``); unknown keys are an error.
+
+        The values are checked as given (:meth:`__post_init__`), not coerced:
+        a manifest's ``"frames": true`` or ``"lost_below": "0.5"`` is a broken
+        record, not a 1 or a 0.5.
+        """
         unknown = sorted(set(d) - {f.name for f in fields(cls)})
         if unknown:
             raise ValueError(f"unknown status parameter {unknown[0]!r}")
         return cls(**d)
+
+    def format(self) -> str:
+        """The one text form, ``QUANTITY,LOST_BELOW,TRACK_ABOVE,FRAMES`` (``score,0.85,0.95,3``): :meth:`parse`'s input.
+
+        The floats are written with ``repr``, the shortest text that reads
+        back as the same number, so ``parse(p.format()) == p``.
+        """
+        return f"{self.quantity},{float(self.lost_below)!r},{float(self.track_above)!r},{int(self.frames)}"
+
+    @classmethod
+    def parse(cls, text: str) -> "StatusParams":
+        """``QUANTITY,LOST_BELOW,TRACK_ABOVE,FRAMES`` (e.g. ``score,0.85,0.95,3``) as given on a command line.
+
+        One format, the quantity always first and never left out (a bare
+        ``0.85,0.95,3`` would read as levels of whichever quantity a reader
+        assumes). Anything else is a :class:`ValueError` whose message names
+        the text, the format and what is wrong, fit for a one-line error.
+        """
+        parts = [p.strip() for p in str(text).split(",")]
+        where = f"status {text!r} (QUANTITY,LOST_BELOW,TRACK_ABOVE,FRAMES, e.g. {cls().format()})"
+        if len(parts) != 4:
+            raise ValueError(f"{where}: {len(parts)} field{'s' if len(parts) != 1 else ''} given, 4 needed")
+        quantity, lost_below, track_above, frames = parts
+        levels = []
+        for name, value in (("LOST_BELOW", lost_below), ("TRACK_ABOVE", track_above)):
+            try:
+                levels.append(float(value))
+            except ValueError:
+                raise ValueError(f"{where}: {name} {value!r} is not a number") from None
+        if not re.fullmatch(r"[0-9]+", frames):
+            raise ValueError(f"{where}: FRAMES {frames!r} is not a whole number")
+        try:
+            return cls(levels[0], levels[1], int(frames), quantity)
+        except ValueError as e:
+            raise ValueError(f"{where}: {e}") from None
 
 
 @dataclass(frozen=True)
@@ -114,8 +170,8 @@ class RedetectParams:
     budget: int = 1
 
     def __post_init__(self) -> None:
-        if int(self.budget) != self.budget or self.budget < 1:
-            raise ValueError(f"redetect budget must be a whole number >= 1, got {self.budget}")
+        if not is_integer(self.budget) or self.budget < 1:
+            raise ValueError(f"redetect budget must be a whole number >= 1, got {self.budget!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -104,6 +104,10 @@ def main() -> None:
     ap.add_argument("--status", action="append", default=[], metavar="QUANTITY,LOST_BELOW,TRACK_ABOVE,FRAMES",
                     help="also replay the status rule with these thresholds on the recorded values (repeatable)")
     args = ap.parse_args()
+    try:
+        statuses = [StatusParams.parse(spec) for spec in args.status]
+    except ValueError as e:
+        ap.error(f"--status: {e}")
     if args.measures:
         clips = json.loads(args.measures.read_text())
     elif args.onnx is None:
@@ -133,9 +137,8 @@ def main() -> None:
         print(f"fitted for {quantity}: lost_below {fitted.lost_below:.3g}, track_above {fitted.track_above:.3g}, "
               f"frames {fitted.frames}")
         replay_status(clips, fitted)
-    for spec in args.status:
-        replay_status(clips, StatusParams(*(float(x) for x in spec.split(",")[1:3]), int(spec.split(",")[3]),
-                                          spec.split(",")[0]))
+    for params in statuses:
+        replay_status(clips, params)
 
 
 #: The rule for an export's status thresholds (docs/redetect.md, "Thresholds"): at most this share of the updates

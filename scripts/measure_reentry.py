@@ -140,6 +140,10 @@ def main() -> None:
     ap.add_argument("--status", action="append", default=[], metavar="QUANTITY,LOST_BELOW,TRACK_ABOVE,FRAMES",
                     help="status thresholds to compare (repeatable; default: the export's own)")
     args = ap.parse_args()
+    try:
+        given = [StatusParams.parse(spec) for spec in args.status]
+    except ValueError as e:
+        ap.error(f"--status: {e}")
     if args.fps:
         fps_check(args.onnx, args.threads, args.budget)
         return
@@ -150,8 +154,7 @@ def main() -> None:
         write_reentry_clips(args.out, args.count, args.first_seed, frames=args.frames)
     seqs = list(load_dataset(args.out, "lasot"))
     rows, records = {}, {}
-    statuses = [None] + [StatusParams(float(lo), float(hi), int(k), q)
-                         for q, lo, hi, k in (t.split(",") for t in args.status)]
+    statuses = [None, *given]
     configs = [(f"{'plain' if red is None else f'redetect budget {args.budget}'}, status "
                 f"{'default' if st is None else f'{st.quantity} {st.lost_below}/{st.track_above}/{st.frames}'}", st, red)
                for st in (statuses[1:] or statuses) for red in (None, RedetectParams(args.budget))]

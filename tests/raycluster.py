@@ -32,6 +32,8 @@ import sys
 import time
 from pathlib import Path
 
+from ettrack.common.params import StatusParams
+
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 # The namespace's first process: reaps orphans (Ray's daemons end up its children) and exits on SIGTERM.
@@ -277,11 +279,7 @@ def _drive(args) -> None:
     sequences = load_dataset(args.dataset, "otb").sequences
     jobs = []
     if args.onnx:
-        from ettrack.common.params import StatusParams
-
-        status = StatusParams(*(float(v) for v in args.status.split(",")[:2]), int(args.status.split(",")[2])) \
-            if args.status else None
-        jobs.append(("ettrack", EttrackFactory(args.onnx, args.threads, status=status,
+        jobs.append(("ettrack", EttrackFactory(args.onnx, args.threads, status=args.status,
                                                redetect_budget=args.redetect_budget)))
     for value in args.peer:
         spec = parse_peer(value)
@@ -294,6 +292,14 @@ def _drive(args) -> None:
                                       "placement": runner.placements.get(f"{name}/{run.name}")}) + "\n")
                 out.flush()
         out.write(json.dumps({"summary": runner.node_summary(), "tracking_seconds": time.perf_counter() - t0}) + "\n")
+
+
+def _status(text: str) -> StatusParams:
+    """``--status``: :meth:`StatusParams.parse`, whose ValueError becomes argparse's one-line error (exit 2)."""
+    try:
+        return StatusParams.parse(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -313,7 +319,8 @@ def main(argv: list[str] | None = None) -> None:
     d.add_argument("--threads", type=int, default=1)
     d.add_argument("--lost-after", type=float, default=45.0)
     d.add_argument("--force", action="store_true")
-    d.add_argument("--status", help="LOST_BELOW,TRACK_ABOVE,FRAMES for our tracker (default: the export's)")
+    d.add_argument("--status", type=_status, metavar="QUANTITY,LOST_BELOW,TRACK_ABOVE,FRAMES",
+                   help="status thresholds for our tracker (StatusParams.parse; default: the export's)")
     d.add_argument("--redetect-budget", type=int, default=None, help="re-detection on, with this budget")
     args = p.parse_args(argv)
     {"wait": _wait, "drive": _drive}[args.cmd](args)

@@ -196,7 +196,7 @@ def test_cluster_run_equals_local_run(ray_cluster: RayCluster, demo_export: Path
 
 
 #: Thresholds that make the demo tracker lost at once (every score is below 0.9995), so re-detection runs.
-FORCE_LOST = "0.9995,0.9999,1"
+FORCE_LOST = "score,0.9995,0.9999,1"
 
 
 def test_cluster_run_with_redetect_stores_the_local_statuses(ray_cluster: RayCluster, demo_export: Path,
@@ -205,7 +205,7 @@ def test_cluster_run_with_redetect_stores_the_local_statuses(ray_cluster: RayClu
     from ettrack.common.params import StatusParams
 
     local = tmp_path / "LOCAL"
-    status = StatusParams(*(float(v) for v in FORCE_LOST.split(",")[:2]), int(FORCE_LOST.split(",")[2]))
+    status = StatusParams.parse(FORCE_LOST)
     factory = EttrackFactory(str(demo_export), 1, status=status, redetect_budget=1)
     runs = list(run_sequences(factory, load_dataset(clips, "otb").sequences, ResultLayout(local, "ettrack")))
     assert all(r.error is None for r in runs), [r.error for r in runs]

@@ -148,6 +148,23 @@ def test_the_export_records_its_status_thresholds(demo_export, tmp_path):
         Tracker.from_export(own)
 
 
+@pytest.mark.parametrize("bad, said", [
+    ({"frames": True}, "frames must be a whole number >= 1, got True"),  # not 1: bool is no count
+    ({"frames": 1.5}, "frames must be a whole number >= 1, got 1.5"),
+    ({"lost_below": "0.2"}, "lost_below must be a number, got '0.2'"),
+    ({"track_above": False}, "track_above must be a number, got False"),
+])
+def test_a_status_record_of_the_wrong_type_is_the_loaders_error(demo_export, tmp_path, bad, said):
+    """A manifest's "status" is taken as written, never coerced: the loader's one ModelFileError names the value."""
+    own = export_copy(demo_export, tmp_path / "own")
+    raw = json.loads((own / "manifest.json").read_text())
+    raw["status"] = {**raw["status"], **bad}
+    (own / "manifest.json").write_text(json.dumps(raw))
+    with pytest.raises(ModelFileError) as info:
+        Tracker.from_export(own)
+    assert str(info.value) == f"the export's manifest records invalid status thresholds: status {said}"
+
+
 # ----------------------------------------------------------------------------- the tracker
 
 
