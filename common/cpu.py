@@ -16,7 +16,7 @@ import platform
 from functools import lru_cache
 from pathlib import Path
 
-__all__ = ["RELEVANT_FLAGS", "BF16_FLAGS", "cpu_model", "cpu_flags", "has_native_bf16", "features_summary"]
+__all__ = ["RELEVANT_FLAGS", "BF16_FLAGS", "CPUINFO_VAR", "cpuinfo_path", "cpu_model", "cpu_flags", "has_native_bf16", "features_summary"]
 
 CPUINFO = Path("/proc/cpuinfo")
 
@@ -49,10 +49,20 @@ def _cpuinfo_fields(text: str) -> dict[str, str]:
     return fields
 
 
+#: A file read instead of /proc/cpuinfo (the C++ runtime reads the same variable): how the tests run both answers
+#: of every CPU-dependent branch (bf16 refused or not, a report's instruction sets) on whichever CPU they are on.
+CPUINFO_VAR = "ETTRACK_CPUINFO"
+
+
+def cpuinfo_path() -> Path:
+    """Where the flags are read from: ``$ETTRACK_CPUINFO`` when set, else :data:`CPUINFO`."""
+    return Path(os.environ.get(CPUINFO_VAR) or CPUINFO)
+
+
 @lru_cache(maxsize=1)
 def _fields() -> dict[str, str] | None:
     try:
-        return _cpuinfo_fields(CPUINFO.read_text(errors="replace"))
+        return _cpuinfo_fields(cpuinfo_path().read_text(errors="replace"))
     except OSError:
         return None
 

@@ -5,7 +5,7 @@ ettrack-export --verify-backend (the one writer of a manifest record, at export 
 ettrack-track's options are tested in test_cli_track.py (``-k backend``), with the helpers of this file.
 OpenVINO tests skip where the extra is not installed; "without the extra" is what ``import openvino`` meets
 when it is not installed (``sys.modules["openvino"] = None``), "a CPU without native bf16" a real
-``/proc/cpuinfo`` text of one (an AMD EPYC 7B13) read through ``ettrack.common.cpu``. Every test here has a cache
+``/proc/cpuinfo`` text of one (an AMD EPYC Zen 3, tests/cpus.py) read through ``ettrack.common.cpu``. Every test here has a cache
 of its own (``XDG_CACHE_HOME`` in its tmp_path): the checks counted are the ones it ran.
 """
 
@@ -33,11 +33,10 @@ from ettrack.runtime.verification import BackendMismatchError, cache_dir, cache_
 
 from .bounds import BF16_MAX_ABS, FP32_BOUND, FP32_IOU_MIN, UNREACHABLE_BOUND
 from .conftest import export_copy, snapshot, unchanged
+from .cpus import EPYC_ZEN3, pretend_cpu
 
 HAS_OPENVINO = importlib.util.find_spec("openvino") is not None
 needs_openvino = pytest.mark.skipif(not HAS_OPENVINO, reason=f"openvino not installed ({OPENVINO_EXTRA})")
-AMD_CPUINFO = ("processor\t: 0\nvendor_id\t: AuthenticAMD\nmodel name\t: AMD EPYC 7B13 64-Core Processor\n"
-               "flags\t\t: fpu sse sse2 avx avx2 fma avx512f avx512dq avx512_vnni\n\n")
 BIN = Path(sys.executable).parent
 
 
@@ -105,15 +104,10 @@ def use_cache(seeded: Path, cache: Path) -> None:
 
 @pytest.fixture
 def cpu_without_bf16(tmp_path, monkeypatch):
-    """This process reads the /proc/cpuinfo of an AMD EPYC 7B13 (AVX-512, VNNI, no AMX, no AVX512-BF16)."""
-    fake = tmp_path / "cpuinfo"
-    fake.write_text(AMD_CPUINFO)
-    monkeypatch.setattr(cpu, "CPUINFO", fake)
-    cpu._fields.cache_clear()
-    assert cpu.has_native_bf16() is False
-    yield
-    monkeypatch.setattr(cpu, "CPUINFO", cpu.Path("/proc/cpuinfo"))
-    cpu._fields.cache_clear()
+    """This process (and its children) read the cpuinfo of an AMD EPYC Zen 3 (AVX2 only, no bf16; tests/cpus.py)."""
+    with pretend_cpu(EPYC_ZEN3, tmp_path, monkeypatch):
+        assert cpu.has_native_bf16() is False
+        yield
 
 
 @pytest.fixture
@@ -243,8 +237,8 @@ def test_first_use_is_checked_once_and_cached_never_in_the_export(demo_export, c
 def test_another_cpu_is_another_key(demo_export, cache, checks, cpu_without_bf16):
     load_backend(demo_export, "openvino", threads=1, notify=lambda _m: None)
     (entry,) = records(cache)
-    assert checks == ["openvino/fp32"] and entry["cpu"] == "AMD EPYC 7B13 64-Core Processor"
-    assert entry["instruction_sets"] == ["AVX2", "AVX-512", "AVX512-VNNI"] and entry["native_bf16"] is False
+    assert checks == ["openvino/fp32"] and entry["cpu"] == EPYC_ZEN3.model
+    assert entry["instruction_sets"] == list(EPYC_ZEN3.instruction_sets) and entry["native_bf16"] is False
 
 
 @needs_openvino
@@ -415,7 +409,7 @@ def test_eval_bf16_refused_without_native_bf16(demo_export, bundled_clip, tmp_pa
     ds = _otb(bundled_clip, tmp_path / "ds", frames=3)
     r = _eval("--onnx", demo_export, "--dataset", ds, "--format", "otb", "--results", tmp_path / "res",
               "--backend", "openvino", "--precision", "bf16")
-    assert r.exit_code == 2 and "needs a CPU with native bf16" in r.stderr and "AMD EPYC 7B13" in r.stderr, r.output
+    assert r.exit_code == 2 and "needs a CPU with native bf16" in r.stderr and EPYC_ZEN3.model in r.stderr, r.output
 
 
 # -- ettrack-vot ------------------------------------------------------------------------------------

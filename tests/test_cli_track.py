@@ -664,21 +664,12 @@ def test_backend_openvino_without_the_extra(demo_export, bundled_clip, monkeypat
 
 
 def test_backend_bf16_refused_without_native_bf16(demo_export, bundled_clip, tmp_path, monkeypatch):
-    from ettrack.common import cpu
-
-    from .test_backends import AMD_CPUINFO
+    from .cpus import EPYC_ZEN3, pretend_cpu
 
     _ov()
-    fake = tmp_path / "cpuinfo"
-    fake.write_text(AMD_CPUINFO)
-    monkeypatch.setattr(cpu, "CPUINFO", fake)
-    cpu._fields.cache_clear()
-    try:
+    with pretend_cpu(EPYC_ZEN3, tmp_path, monkeypatch):
         result = cli("--onnx", demo_export, bundled_clip, "--backend", "openvino", "--precision", "bf16")
-    finally:
-        monkeypatch.undo()
-        cpu._fields.cache_clear()
-    assert_error(result, 2, "needs a CPU with native bf16 (AMX-BF16 or AVX512-BF16)", "AMD EPYC 7B13", "use fp32")
+    assert_error(result, 2, "needs a CPU with native bf16 (AMX-BF16 or AVX512-BF16)", EPYC_ZEN3.model, "use fp32")
 
 
 def test_backend_openvino_cannot_load_the_export(demo_export, bundled_clip, tmp_path):

@@ -32,6 +32,7 @@ from ettrack.runtime.sources import list_images, read_capture
 from ettrack.runtime.status import status_sequence
 
 from .conftest import OTB_CROSSING, VOT_BAG
+from .cpus import CPU_KINDS, pretend_cpu
 from .mjpeg_server import MjpegServer, SilentServer
 
 REPO = Path(__file__).resolve().parents[1]
@@ -322,6 +323,10 @@ def test_bad_input_is_one_line_and_exit_2(cpp_tool, demo_export, export_copy, or
         "unknown precision": [folder, *good, "--precision", "fp16"],
         "unknown option": [folder, *good, "--fast"],
         "bad thread count": [folder, *good, "--threads", "0"],
+        # past int (and long): refused, not wrapped to a negative or small number
+        "--status-frames past int": [folder, *good, "--status-frames", "99999999999"],
+        "--threads past int": [folder, *good, "--threads", "4294967297"],
+        "--max-frames past long": [folder, *good, "--max-frames", "99999999999999999999"],
         "no such camera": ["7", *good],
     }
     for what, args in cases.items():
@@ -344,6 +349,23 @@ def test_bad_input_is_one_line_and_exit_2(cpp_tool, demo_export, export_copy, or
     r = _run([cpp_tool, "--onnx", demo_export, folder, *good, "--precision", "bf16"], env=env)
     _assert_refused(r, "bf16 without native bf16", out)
     assert "bf16" in r.stderr
+
+
+@pytest.mark.parametrize("kind", CPU_KINDS, ids=lambda k: k.name)
+def test_bf16_refusal_follows_the_cpu(cpp_tool, demo_export, orbit_png, kind, tmp_path, monkeypatch):
+    """The C++ runtime's bf16 refusal for both CPU kinds (their cpuinfo injected), under the AVX2 cap: without native
+    bf16 the CPU is named as having neither; with it, the cap is named. As ettrack-track says (test_cpu_kinds)."""
+    folder, _frames, box = orbit_png
+    out = tmp_path / "boxes.txt"
+    with pretend_cpu(kind, tmp_path, monkeypatch):
+        env = {**os.environ, "ONEDNN_MAX_CPU_ISA": "AVX2"}
+        r = _run([cpp_tool, "--onnx", demo_export, folder, "--bbox", _box_arg(box), "--output", out,
+                  "--precision", "bf16"], env=env)
+    _assert_refused(r, f"bf16 on {kind.name} capped to AVX2", out)
+    if kind.native_bf16:
+        assert "capped to AVX2" in r.stderr and "ONEDNN_MAX_CPU_ISA" in r.stderr, r.stderr
+    else:
+        assert "has neither" in r.stderr and kind.model in r.stderr, r.stderr
 
 
 STREAM_LINE = re.compile(r"stream frames read (\d+), tracked (\d+), dropped (\d+) \((\d+)%\)(?:, not reached (\d+))?, "

@@ -40,6 +40,7 @@ from ettrack.runtime.session import GraphPair, SessionConfig
 from ettrack.runtime.tracker import Tracker
 
 from .conftest import export_copy
+from .cpus import CPU_KINDS
 
 # The export's bound (manifest "parity.tolerance"), derived in ettrack.common.parity: features, cls logits, reg / 16.
 BOUND = FP32_BOUND
@@ -181,7 +182,7 @@ def test_cpu_flags_are_read_from_cpuinfo_text():
 # ---- at the lowest ISA: oneDNN capped to AVX2 (what an AMD Zen 3 has), in a child process ----
 
 _CAPPED = textwrap.dedent("""
-    import json, sys
+    import json, os, sys
     import numpy as np
     from ettrack.common.geometry import iou
     from ettrack.runtime import verification
@@ -201,11 +202,22 @@ _CAPPED = textwrap.dedent("""
     gt = read_ground_truth(clip + "/groundtruth_rect.txt")
     a = track_clip(Tracker(backend=ref), frames, [gt[0]]).first_target
     b = track_clip(Tracker(backend=ov), frames, [gt[0]]).first_target
-    try:
-        load_backend(export, "openvino", "bf16", threads=1, verify=False)
-        bf16 = None
-    except BackendUnavailableError as e:
-        bf16 = str(e)
+    def bf16_refusal_here():
+        try:
+            load_backend(export, "openvino", "bf16", threads=1, verify=False)
+            return None
+        except BackendUnavailableError as e:
+            return str(e)
+    bf16 = bf16_refusal_here()
+    # both CPU kinds' answers under the cap, their cpuinfo injected (tests/cpus.py), whichever CPU this is
+    from ettrack.common import cpu
+    injected = {}
+    for kind, path in zip(sys.argv[5::2], sys.argv[4::2]):
+        os.environ[cpu.CPUINFO_VAR] = path
+        cpu._fields.cache_clear()
+        injected[kind] = bf16_refusal_here()
+    os.environ.pop(cpu.CPUINFO_VAR, None)
+    cpu._fields.cache_clear()
     import openvino
     core = openvino.Core()
     caps = core.get_property("CPU", "OPTIMIZATION_CAPABILITIES")
@@ -218,7 +230,7 @@ _CAPPED = textwrap.dedent("""
         bf16_compiles = True
     except Exception:
         bf16_compiles = False
-    print(json.dumps({"real": real, "export_crops": export_crops, "iou_min": float(iou(b, a).min()), "bf16": bf16,
+    print(json.dumps({"real": real, "export_crops": export_crops, "iou_min": float(iou(b, a).min()), "bf16": bf16, "injected": injected,
                       "capabilities": list(caps), "cap": verification.environment("openvino", ov)["onednn_max_cpu_isa"],
                       "bf16_compiles": bf16_compiles, "versions": ov.versions}))
 """)
@@ -234,7 +246,12 @@ def test_fp32_parity_at_the_lowest_isa(demo_export, reference, ov_fp32, real_cro
     crops = tmp_path / "crops.npz"
     np.savez(crops, z=templates, **{f"s{s}": c for s, c in searches.items()})
     env = {**os.environ, "ONEDNN_MAX_CPU_ISA": "AVX2"}
-    done = subprocess.run([sys.executable, "-c", _CAPPED, str(demo_export), str(crops), str(bundled_clip)],
+    kinds = []
+    for kind in CPU_KINDS:
+        (tmp_path / kind.name).write_text(kind.cpuinfo())
+        kinds += [str(tmp_path / kind.name), kind.name]
+    env.pop(cpu.CPUINFO_VAR, None)  # the child's first answer is the real CPU's
+    done = subprocess.run([sys.executable, "-c", _CAPPED, str(demo_export), str(crops), str(bundled_clip), *kinds],
                           capture_output=True, text=True, env=env, timeout=900)
     assert done.returncode == 0, done.stderr[-3000:]
     capped = json.loads(done.stdout.splitlines()[-1])
@@ -250,7 +267,15 @@ def test_fp32_parity_at_the_lowest_isa(demo_export, reference, ov_fp32, real_cro
     for figures in capped["real"] + capped["export_crops"]:
         assert figures["max_abs"] <= FP32_BOUND, figures
     assert capped["iou_min"] >= FP32_IOU, capped["iou_min"]
-    assert capped["bf16"] is not None and "capped to AVX2" in capped["bf16"], capped["bf16"]
+    # bf16 refused under the cap, for the reason that holds on this CPU: the cap where it has native bf16, else the
+    # CPU itself (an AMD Zen 3 has none, and that refusal comes first); both answers through the injected kinds
+    native = cpu.has_native_bf16()
+    assert capped["bf16"] is not None and "\n" not in capped["bf16"], capped["bf16"]
+    assert ("capped to AVX2" if native else "has neither") in capped["bf16"], (native, capped["bf16"])
+    for kind in CPU_KINDS:
+        refusal = capped["injected"][kind.name]
+        assert refusal is not None, kind.name
+        assert ("capped to AVX2" if kind.native_bf16 else "has neither") in refusal, (kind.name, refusal)
 
 
 # ---- int8 (QDQ variant of an ettrack-export --int8 run) ----

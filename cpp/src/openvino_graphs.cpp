@@ -103,8 +103,15 @@ std::shared_ptr<ov::Model> read_graph(ov::Core& core, const std::filesystem::pat
     return model;
 }
 
+// /proc/cpuinfo, or the file $ETTRACK_CPUINFO names (as ettrack.common.cpu reads it: how the tests run both answers
+// of the bf16 refusal on any CPU).
+std::string cpuinfo_path() {
+    const char* v = std::getenv("ETTRACK_CPUINFO");
+    return v && *v ? std::string(v) : std::string("/proc/cpuinfo");
+}
+
 std::set<std::string> cpu_flags(bool& readable) {
-    std::ifstream in("/proc/cpuinfo");
+    std::ifstream in(cpuinfo_path());
     std::set<std::string> flags;
     readable = static_cast<bool>(in);
     std::string line;
@@ -120,7 +127,7 @@ std::set<std::string> cpu_flags(bool& readable) {
 }
 
 std::string cpu_model() {
-    std::ifstream in("/proc/cpuinfo");
+    std::ifstream in(cpuinfo_path());
     std::string line;
     while (std::getline(in, line))
         if (line.rfind("model name", 0) == 0) {
