@@ -5,6 +5,7 @@
 // input (one line, no partial output); 3 the input ended early (the results so far are written); 130 Ctrl-C.
 #include <algorithm>
 #include <atomic>
+#include <cerrno>
 #include <cmath>
 #include <csignal>
 #include <cstdio>
@@ -12,6 +13,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <limits>
 #include <map>
 #include <optional>
 #include <string>
@@ -70,13 +72,20 @@ struct Options {
     bool timing = false;
 };
 
-long parse_int(const std::string& opt, const std::string& v, long min) {
+// A whole number in [min, max]; strtol saturates at LONG_MAX with ERANGE on overflow, which is refused too (an int
+// option would otherwise wrap: 99999999999 as --status-frames became a negative run length).
+long parse_int(const std::string& opt, const std::string& v, long min, long max) {
     char* end = nullptr;
+    errno = 0;
     const long n = std::strtol(v.c_str(), &end, 10);
-    if (v.empty() || *end != '\0' || n < min)
-        throw Error(ErrorKind::Input, "invalid value for " + opt + ": '" + v + "' is not a whole number >= " +
-                                          std::to_string(min));
+    if (v.empty() || *end != '\0' || errno == ERANGE || n < min || n > max)
+        throw Error(ErrorKind::Input, "invalid value for " + opt + ": '" + v + "' is not a whole number from " +
+                                          std::to_string(min) + " to " + std::to_string(max));
     return n;
+}
+
+int parse_int32(const std::string& opt, const std::string& v, int min) {
+    return static_cast<int>(parse_int(opt, v, min, std::numeric_limits<int>::max()));
 }
 
 double parse_real(const std::string& opt, const std::string& v, double lo, double hi) {
@@ -118,14 +127,14 @@ Options parse_args(int argc, char** argv) {
         } else if (a == "--json") {
             o.json = fs::path(arg());
         } else if (a == "--threads") {
-            o.threads = static_cast<int>(parse_int(a, arg(), 1));
+            o.threads = parse_int32(a, arg(), 1);
         } else if (a == "--precision") {
             o.precision = arg();
             if (o.precision != "fp32" && o.precision != "bf16" && o.precision != "int8")
                 throw Error(ErrorKind::Input, "invalid value for --precision: '" + o.precision +
                                                   "' is not one of 'fp32', 'int8', 'bf16'");
         } else if (a == "--max-frames") {
-            o.max_frames = parse_int(a, arg(), 1);
+            o.max_frames = parse_int(a, arg(), 1, std::numeric_limits<long>::max());
         } else if (a == "--realtime") {
             o.realtime = true;
         } else if (a == "--every-frame") {
@@ -139,7 +148,7 @@ Options parse_args(int argc, char** argv) {
         } else if (a == "--track-above") {
             o.track_above = parse_real(a, arg(), -HUGE_VAL, HUGE_VAL);
         } else if (a == "--status-frames") {
-            o.status_frames = static_cast<int>(parse_int(a, arg(), 1));
+            o.status_frames = parse_int32(a, arg(), 1);
         } else if (a == "--timing") {
             o.timing = true;
         } else if (a == "--no-progress") {
