@@ -46,20 +46,13 @@ import numpy as np
 
 from ettrack.common.errors import InputError
 
-from .sources import Frame, read_capture, to_bgr
+from .sources import Frame, is_stream_url, read_capture, to_bgr
 
+# is_stream_url is sources' (what a SOURCE argument names), here too for the callers that import it from here.
 __all__ = ["StreamOptions", "StreamStats", "LiveStream", "is_stream_url"]
 
 #: The 0.2 name of what a :class:`LiveStream` yields: since 0.3 every source yields :class:`~.sources.Frame`.
 LiveFrame = Frame
-
-_URL = re.compile(r"^[A-Za-z][A-Za-z0-9+.\-]*://")
-
-
-def is_stream_url(spec: str) -> bool:
-    """True for ``scheme://...`` (rtsp, http, https, udp, rtmp, ...): what goes to OpenCV's FFmpeg backend."""
-    return bool(_URL.match(str(spec).strip()))
-
 
 @dataclass(frozen=True)
 class StreamOptions:

@@ -47,6 +47,7 @@ __all__ = [
     "ImageFolderSource",
     "open_source",
     "list_images",
+    "is_stream_url",
     "natural_key",
     "read_capture",
     "read_image",
@@ -55,6 +56,17 @@ __all__ = [
 
 #: Image file extensions (lower case) recognised in image folders.
 IMAGE_EXTENSIONS: frozenset[str] = frozenset({".jpg", ".jpeg", ".png", ".bmp"})
+
+_URL = re.compile(r"^[A-Za-z][A-Za-z0-9+.\-]*://")
+
+
+def is_stream_url(spec: str) -> bool:
+    """True for ``scheme://...`` (rtsp, http, https, udp, rtmp, ...): what goes to OpenCV's FFmpeg backend.
+
+    Here, beside :func:`open_source`, because telling a SOURCE argument's kinds
+    apart is this module's job; :class:`~.live.LiveStream` reads the URLs.
+    """
+    return bool(_URL.match(str(spec).strip()))
 
 
 def natural_key(name: str) -> tuple:
@@ -430,8 +442,6 @@ def open_source(spec: str | Path) -> FrameSource:
     if not text:
         raise InputError("no source given (expected a video file, an image folder or a camera index)")
     path = Path(text).expanduser()
-    from .live import is_stream_url  # here: live imports this module (to_bgr)
-
     if is_stream_url(text) and not path.exists():
         scheme = text.split("://", 1)[0]
         raise InputError(f"{scheme}://... is a stream URL: ettrack.runtime.live.LiveStream reads it, not a file "

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from ettrack.common.errors import InputError
-from ettrack.runtime.live import LiveStream, StreamOptions, is_stream_url
+from ettrack.runtime.live import LiveStream, StreamOptions
 
 from .mjpeg_server import MjpegServer, SilentServer, draw_index, free_port, read_index
 
@@ -54,14 +54,6 @@ def test_index_pattern_survives_jpeg():
     for i in (0, 1, 5, 255, 4097, 65535):
         ok, jpg = cv2.imencode(".jpg", draw_index(i), [cv2.IMWRITE_JPEG_QUALITY, 90])
         assert ok and read_index(cv2.imdecode(jpg, cv2.IMREAD_COLOR)) == i
-
-
-def test_stream_urls_are_recognised():
-    for url in ("rtsp://cam/live", "http://127.0.0.1:8080/stream", "https://x/y.m3u8", "udp://@:5000",
-                "rtmp://a/b"):
-        assert is_stream_url(url)
-    for spec in ("0", "video.mp4", "/data/seq", "C:/clips/a.mp4", "c:\\clips\\a.mp4", ""):
-        assert not is_stream_url(spec)
 
 
 def test_http_mjpeg_opens_through_ffmpeg():

@@ -13,6 +13,7 @@ from ettrack.runtime.sources import (
     CameraSource,
     ImageFolderSource,
     VideoSource,
+    is_stream_url,
     natural_key,
     open_source,
     read_capture,
@@ -250,6 +251,23 @@ def test_blank_spec() -> None:
 def test_camera_that_cannot_be_opened() -> None:
     with pytest.raises(InputError, match="camera 97"):
         open_source("97")
+
+
+def test_stream_urls_are_recognised() -> None:
+    for url in ("rtsp://cam/live", "http://127.0.0.1:8080/stream", "https://x/y.m3u8", "udp://@:5000",
+                "rtmp://a/b", " rtsp://cam/live "):
+        assert is_stream_url(url)
+    for spec in ("0", "video.mp4", "/data/seq", "C:/clips/a.mp4", "c:\\clips\\a.mp4", "", "://x", "1http://x"):
+        assert not is_stream_url(spec)
+
+
+def test_a_stream_url_is_not_a_file_source() -> None:
+    """open_source says where a URL goes; ettrack.runtime.live reads URLs with this module's one test of them."""
+    from ettrack.runtime import live
+
+    with pytest.raises(InputError, match=r"^rtsp://\.\.\. is a stream URL: ettrack\.runtime\.live\.LiveStream reads it"):
+        open_source("rtsp://127.0.0.1:1/none")
+    assert live.is_stream_url is is_stream_url
 
 
 def test_digit_name_that_exists_is_a_path(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
