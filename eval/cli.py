@@ -22,8 +22,13 @@ and, per absence stretch, how the tracker re-acquires the target
 ``--ray`` tracks each sequence as a Ray task (:mod:`.ray_runner`): the same
 result files and report as a local run, plus per-node counts in summary.json
 (kept across resumed runs: merged per sequence).
+``--results`` is an output path as the other tools' are: its parent folder
+must exist (``--mkdirs`` creates it), the folder itself is ettrack-eval's to
+create and fill. Our tracker's folder records the status rule it tracked with
+(:class:`~.evaluate.TrackingRule`); a resume under another rule is refused,
+and every folder with a record is scored by its rule.
 Exit codes: 0 all sequences evaluated; 2 bad input (also: Ray not installed,
-no cluster at the address); 3 some sequences failed (named in the report; the
+no cluster at the address, a resume under another status rule); 3 some sequences failed (named in the report; the
 others were evaluated); 4 the Ray cluster was lost mid-run (the sequences
 finished before are written: rerun to resume).
 """
@@ -44,7 +49,10 @@ from tqdm import tqdm
 from ettrack.common.errors import EttrackError, InputError
 from ettrack.common.params import StatusParams
 from ettrack.runtime.cli_options import (
+    STATUS_OPTION_NAMES,
     backend_options,
+    check_output_folders,
+    mkdirs_option,
     progress_option,
     redetect_options,
     status_options,
@@ -59,7 +67,7 @@ from ettrack.runtime.status import status_sequence
 from ettrack.runtime.tracker import manifest_status
 
 from .datasets import FORMATS, load_dataset
-from .evaluate import EttrackFactory, PeerFactory, ResultLayout, run_sequences
+from .evaluate import EttrackFactory, PeerFactory, ResultLayout, claim_rule, run_sequences
 from .metrics import default_mode, evaluate_sequence, lost_vs_absent
 from .peers import parse_peer
 from .reacquire import ReacquireCounts, reacquire_counts
@@ -132,6 +140,28 @@ def score_tracker(name: str, layout: ResultLayout, sequences, mode: str,
     return TrackerScores(name, scores, fps, missing, lost, status, no_labels, no_scores, reacquire), failures
 
 
+def scoring_status(layout: ResultLayout, status: StatusParams) -> StatusParams:
+    """The thresholds ``layout``'s results are scored with: the rule they were tracked with where the folder
+    records one (:meth:`ResultLayout.read_rule`), else ``status`` (the command line's: peers, other tools, 0.3)."""
+    rule = layout.read_rule()
+    return status if rule is None else rule.status
+
+
+def check_results_folder(results_dir: Path, mkdirs: bool) -> None:
+    """``--results`` follows the output rule of every tool (:func:`check_output_folders`): its parent exists, or
+    is created with ``--mkdirs``; the folder itself, which ettrack-eval fills, is created as an output file would
+    be. An existing file there is refused before any work."""
+    check_output_folders({"--results": results_dir}, mkdirs)
+    if results_dir.exists() and not results_dir.is_dir():
+        raise InputError(f"cannot write --results {results_dir}: it is a file, not a folder")
+
+
+def _status_given(ctx: click.Context) -> bool:
+    from click.core import ParameterSource
+
+    return any(ctx.get_parameter_source(n) not in (None, ParameterSource.DEFAULT) for n in STATUS_OPTION_NAMES)
+
+
 def _parse_compare(values: tuple[str, ...], style: str) -> dict[str, ResultLayout]:
     out = {}
     for v in values:
@@ -164,13 +194,14 @@ def _parse_compare(values: tuple[str, ...], style: str) -> dict[str, ResultLayou
               help="Track on a Ray cluster, one task per sequence taking --threads CPUs: HOST:PORT of a head, "
                    "'auto' (the cluster this machine belongs to), 'local', or no value: Ray's default (RAY_ADDRESS, "
                    "else the cluster started here, else a local Ray for this run). Needs pip install 'ettrack[ray]'.")
+@mkdirs_option
 @progress_option
 @status_options
 @redetect_options
 @verify_option
 @version_option("ettrack-eval")
 def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, threads, backend, precision, force,
-         results_only, compare, peers, ray_address, no_progress, lost_below, track_above, status_frames,
+         results_only, compare, peers, ray_address, mkdirs, no_progress, lost_below, track_above, status_frames,
          status_quantity, redetect, redetect_budget, no_verify) -> None:
     """Run ettrack over a benchmark dataset and report success/precision (or AO/SR) with plots."""
     fmt = fmt.lower()
@@ -185,8 +216,8 @@ def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, thre
         has_manifest = onnx_dir is not None and (Path(onnx_dir) / "manifest.json").is_file()
         recorded = manifest_status(load_manifest(onnx_dir, verify_files=False)) if has_manifest else None
         own = status_over(recorded, lost_below, track_above, status_frames, status_quantity) if recorded else None
-        status = status_params(lost_below, track_above, status_frames, status_quantity)  # peers, --results-only
-        ours_status = own or recorded or status  # what our tracker runs with, and is scored with
+        status = status_params(lost_below, track_above, status_frames, status_quantity)  # peers, other tools
+        ours_status = own or recorded or status  # what our tracker runs with (its folder without a record: 0.3)
         if redetect and (onnx_dir is None or results_only):
             raise InputError("--redetect is an option of tracking with our tracker: give --onnx OUTDIR, without "
                              "--results-only (the report reads the statuses stored with the results)")
@@ -202,9 +233,17 @@ def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, thre
         load = load_dataset(dataset_dir, fmt, names)
         mode = default_mode(fmt)
         failures = [(f.name, f.reason) for f in load.failures]
+        if not results_only:
+            check_results_folder(results_dir, mkdirs)  # before any tracking
+        ours = ResultLayout(results_dir, name, style)
+        factory = None
+        if not results_only and onnx_dir is not None:
+            factory = EttrackFactory(str(onnx_dir), threads, precision, backend,
+                                     verify=ray_address is not None and not no_verify, status=own,
+                                     redetect_budget=redetect_budget if redetect else None)
+            claim_rule(ours, factory.rule(), record=False)  # a resume under another rule: refused now, not later
         for f in load.failures:
             click.echo(f"ettrack-eval: warning: sequence {f.name}: {f.reason}", err=True)
-        ours = ResultLayout(results_dir, name, style)
         peer_layouts = {p.kind: ResultLayout(results_dir, p.kind, style) for p in peer_specs}
         tracked = {} if results_only else {**({name: ours} if onnx_dir is not None else {}), **peer_layouts}
         # The report covers every tracker with results in RESULTS/ for these sequences (an earlier run's, another
@@ -223,27 +262,27 @@ def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, thre
 
                 runner = stack.enter_context(RayRunner(ray_address or None, threads=threads,
                                                        log=lambda m: click.echo(m, err=True)))
-            if not results_only and onnx_dir is not None:
+            if factory is not None:
                 # Fail fast (a missing variant or extra, bf16 on a CPU without it), and check a backend/precision new
                 # to this export once, here, before any worker loads it. On a cluster each worker checks again:
                 # the record is per CPU, and the nodes' CPUs need not be this one.
                 load_backend(onnx_dir, backend, precision, threads=threads, verify=not no_verify,
                              notify=lambda m: click.echo(f"ettrack-eval: {m}", err=True))
-                factory = EttrackFactory(str(onnx_dir), threads, precision, backend,
-                                         verify=runner is not None and not no_verify,
-                                         status=own,
-                                         redetect_budget=redetect_budget if redetect else None)
                 failures += track_all(factory, name, load.sequences, ours, workers, force, mode, not no_progress,
                                       runner, locally_tracked)
             for spec in [] if results_only else peer_specs:
                 failures += track_all(PeerFactory(spec), spec.kind, load.sequences, peer_layouts[spec.kind], workers,
                                       force, mode, not no_progress, runner, locally_tracked)
         scored = []
+        given = _status_given(click.get_current_context())
         for tname, layout in layouts.items():
-            # ours: scored with the thresholds it tracked with
-            ours_now = tname == name and onnx_dir is not None
-            ts, fails = score_tracker(tname, layout, load.sequences, mode, frozenset(n for n, _ in failures),
-                                      ours_status if ours_now else status)
+            # a folder recording its rule (ours, tracked now or before) is scored with the thresholds it tracked with
+            fallback = ours_status if tname == name and onnx_dir is not None else status
+            tstatus = scoring_status(layout, fallback)
+            if given and tname not in tracked and tstatus != fallback:
+                click.echo(f"ettrack-eval: note: {tname} is scored with the status rule it was tracked with "
+                           f"({layout.rule_path()}), not the options given", err=True)
+            ts, fails = score_tracker(tname, layout, load.sequences, mode, frozenset(n for n, _ in failures), tstatus)
             scored.append(ts)
             failures += fails
         tags = {s.name: list(s.tags) for s in load.sequences}

@@ -27,16 +27,27 @@ sequence and turns a bad input into a failed :class:`SequenceRun`, and
 :func:`split_done` separates the sequences already done; the local pool here
 and the Ray runner (:mod:`.ray_runner`) both use them, so they skip, track and
 fail alike.
+
+Our tracker's folder also records the lost-target rule it tracked with
+(``RESULTS/<tracker>/tracking_rule.json``, :class:`TrackingRule`: the status
+thresholds and re-detection), written before the first sequence
+(:func:`claim_rule`, from :func:`split_done`). The rule steers the tracking
+(re-detection, the status quantity) and the report scores the statuses by it,
+while a resume skips the sequences already done: a run under another rule, or
+into results whose rule is unknown (no record: ettrack 0.3, another tool), is
+refused instead of pooling two rules in one report.
 """
 
 from __future__ import annotations
 
 import glob
+import json
 import multiprocessing
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -48,6 +59,46 @@ from ettrack.runtime.loop import gather, read_image_files, track_sequence
 from ettrack.runtime.status import STATUSES
 
 from .peers import PeerSpec, PeerTracker
+
+#: The file in a tracker's results folder that records its :class:`TrackingRule` (module docstring).
+RULE_FILE = "tracking_rule.json"
+
+
+@dataclass(frozen=True)
+class TrackingRule:
+    """The lost-target rule a results folder was tracked with: the status thresholds and re-detection (or None).
+
+    Recorded beside the results (:data:`RULE_FILE`, :meth:`to_dict`'s JSON)
+    because the results depend on it and the report scores by it; two runs
+    match when their rules are equal.
+    """
+
+    status: StatusParams
+    redetect: RedetectParams | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """``{"status": StatusParams.to_dict(), "redetect": RedetectParams.to_dict() or null}``."""
+        return {"status": self.status.to_dict(), "redetect": None if self.redetect is None else self.redetect.to_dict()}
+
+    @classmethod
+    def from_dict(cls, d: Any) -> TrackingRule:
+        """From :meth:`to_dict`'s form; anything else is a :class:`ValueError` saying what is wrong."""
+        if not isinstance(d, dict) or not isinstance(d.get("status"), dict) or set(d) - {"status", "redetect"}:
+            raise ValueError('not a tracking rule: {"status": {...}, "redetect": {...} or null} expected')
+        redetect = d.get("redetect")
+        if redetect is not None and not isinstance(redetect, dict):
+            raise ValueError(f"redetect is {redetect!r}, not an object or null")
+        try:
+            return cls(StatusParams.from_dict(d["status"]), None if redetect is None else RedetectParams(**redetect))
+        except TypeError as e:  # a missing or unknown key
+            raise ValueError(str(e)) from None
+
+    def options(self) -> str:
+        """The rule as ettrack-eval's options: what a message tells the user to give to resume under it."""
+        s = self.status
+        text = (f"--status-quantity {s.quantity} --lost-below {float(s.lost_below)!r} "
+                f"--track-above {float(s.track_above)!r} --status-frames {int(s.frames)}")
+        return text + (f" --redetect --redetect-budget {self.redetect.budget}" if self.redetect else " without --redetect")
 
 
 @dataclass(frozen=True)
@@ -77,6 +128,25 @@ class ResultLayout:
         if self.style == "got10k":
             return self.root / self.tracker / seq / f"{seq}_status.txt"
         return self.root / self.tracker / f"{seq}_status.txt"
+
+    def rule_path(self) -> Path:
+        return self.root / self.tracker / RULE_FILE
+
+    def holds_results(self) -> bool:
+        """Whether the tracker's folder holds a result file of any sequence (this dataset's or another's)."""
+        folder = self.root / self.tracker
+        return folder.is_dir() and any(folder.glob("*/*.txt" if self.style == "got10k" else "*.txt"))
+
+    def read_rule(self) -> TrackingRule | None:
+        """The recorded :class:`TrackingRule`, None without a record; a record that cannot be read is an
+        :class:`InputError` naming it (never guessed: it decides what may be pooled)."""
+        path = self.rule_path()
+        if not path.is_file():
+            return None
+        try:
+            return TrackingRule.from_dict(json.loads(path.read_text(encoding="utf-8")))
+        except (OSError, UnicodeDecodeError, ValueError) as e:
+            raise InputError(f"cannot read the tracking rule {path}: {e} (docs/eval.md has its form)") from None
 
     def is_done(self, seq: str, n_frames: int) -> bool:
         """Complete, readable result file: one box per frame (a damaged one is re-tracked)."""
@@ -198,8 +268,19 @@ class EttrackFactory:
         from ettrack.runtime.tracker import Tracker
 
         backend = load_backend(self.onnx_dir, self.backend, self.precision, threads=self.threads, verify=self.verify)
-        redetect = RedetectParams(self.redetect_budget) if self.redetect_budget is not None else None
-        return Tracker(backend, status=self.status, redetect=redetect)
+        return Tracker(backend, status=self.status, redetect=self.redetect())
+
+    def redetect(self) -> RedetectParams | None:
+        return RedetectParams(self.redetect_budget) if self.redetect_budget is not None else None
+
+    def rule(self) -> TrackingRule:
+        """The rule the tracker runs with: ``status``, else the export's recorded thresholds (read from its
+        manifest, no graph loaded), and re-detection."""
+        from ettrack.runtime.manifest import load_manifest
+        from ettrack.runtime.tracker import manifest_status
+
+        status = self.status or manifest_status(load_manifest(self.onnx_dir, verify_files=False))
+        return TrackingRule(status, self.redetect())
 
 
 @dataclass(frozen=True)
@@ -259,12 +340,59 @@ def stores_statuses(tracker: object) -> bool:
         status is not None and status.quantity != "score")
 
 
-def split_done(sequences: list, layout: ResultLayout, force: bool = False) -> tuple[list[SequenceRun], list]:
+def rule_of(factory: object) -> TrackingRule | None:
+    """The :class:`TrackingRule` of ``factory``'s tracker (:meth:`EttrackFactory.rule`), None for a tracker that
+    has none (OpenCV's peers: their boxes do not depend on a status rule)."""
+    rule = getattr(factory, "rule", None)
+    return rule() if callable(rule) else None
+
+
+def claim_rule(layout: ResultLayout, rule: TrackingRule, record: bool = True) -> None:
+    """Check that ``layout``'s results were tracked with ``rule`` and, with ``record``, record it if not yet.
+
+    A resume skips the sequences already done, so results of another rule
+    would be pooled with this run's in one report without a word: a record
+    of another rule, or results without a record (their rule unknown), is an
+    :class:`InputError` naming both. A record without any result beside it (a
+    run stopped before its first sequence) is replaced. ``record=False`` only
+    checks (``ettrack-eval`` does, before any work; the runners record).
+    """
+    folder = layout.root / layout.tracker
+    has_results = layout.holds_results()
+    try:
+        recorded = layout.read_rule()
+    except InputError:
+        if has_results:
+            raise
+        recorded = None
+    if recorded == rule:
+        return
+    if has_results:
+        if recorded is None:
+            raise InputError(f"{folder} holds results but no {RULE_FILE}: the status rule they were tracked with "
+                             f"is unknown (ettrack 0.3 or another tool wrote them), so this run's ({rule.options()}) "
+                             "cannot resume them; track into another --name or --results, or record their rule "
+                             "(docs/eval.md)")
+        raise InputError(f"{folder} holds results tracked with {recorded.options()}; this run tracks with "
+                         f"{rule.options()}: give the same options to resume, or track into another --name or "
+                         "--results")
+    if record:
+        folder.mkdir(parents=True, exist_ok=True)
+        write_atomic(layout.rule_path(), json.dumps(rule.to_dict(), indent=2) + "\n")
+
+
+def split_done(sequences: list, layout: ResultLayout, force: bool = False,
+               rule: TrackingRule | None = None) -> tuple[list[SequenceRun], list]:
     """(runs of the sequences already done, marked ``skipped``; the sequences to track), in the given order.
 
     Done means a complete, readable result (:meth:`ResultLayout.is_done`);
-    ``force`` tracks everything again. The resume rule of every runner.
+    ``force`` tracks everything again. The resume rule of every runner. With
+    ``rule`` (:func:`rule_of` the runner's factory) the folder's rule is
+    claimed first (:func:`claim_rule`): results of another rule are refused,
+    even with ``force`` (it re-tracks these sequences, not the folder's others).
     """
+    if rule is not None:
+        claim_rule(layout, rule)
     done, todo = [], []
     for seq in sequences:
         if not force and layout.is_done(seq.name, len(seq.frames)):
@@ -299,7 +427,7 @@ def run_sequences(
     sequences (for ours, 1 onnxruntime thread a process by default:
     processes, not threads, use the cores best here).
     """
-    done, pending = split_done(sequences, layout, force)
+    done, pending = split_done(sequences, layout, force, rule_of(factory))
     yield from done
     todo = [(seq.name, [str(f) for f in seq.frames], tuple(float(v) for v in seq.init_box), layout) for seq in pending]
     if not todo:

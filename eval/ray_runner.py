@@ -15,7 +15,9 @@ How a cluster run keeps a local run's guarantees:
 * The driver writes each sequence with :class:`~.evaluate.ResultLayout` when
   its task finishes (``ray.wait``, not submission order): a driver that is
   interrupted loses only the sequences in flight and the next run skips the
-  written ones, exactly as a local run resumes.
+  written ones, exactly as a local run resumes: through the same
+  :func:`~.evaluate.split_done`, which also records our tracker's status rule
+  beside the results and refuses a resume under another one.
 * An input problem (an unreadable frame, the dataset not visible on a node)
   comes back as a failed :class:`~.evaluate.SequenceRun` and is not retried;
   a worker or node that dies is a system failure that Ray retries
@@ -47,7 +49,7 @@ from pathlib import Path
 from ettrack.common.errors import EttrackError, InputError, ModelFileError
 from ettrack.common.util import ettrack_version, optional_import, sha256_file, write_atomic
 
-from .evaluate import EttrackFactory, PeerFactory, ResultLayout, SequenceRun, split_done, track_one
+from .evaluate import EttrackFactory, PeerFactory, ResultLayout, SequenceRun, rule_of, split_done, track_one
 from .peers import NANOTRACK_FILES, VITTRACK_FILE, PeerSpec, peer_model_files
 
 __all__ = ["EXIT_CLUSTER_LOST", "LOCAL_NODE_IP", "RAY_EXTRA", "ClusterConnectError", "ClusterLostError",
@@ -490,7 +492,7 @@ class RayRunner:
         ``skipped``, a failed one carries its ``error`` and writes nothing.
         """
         ray = self.ray
-        done, todo = split_done(sequences, layout, force)
+        done, todo = split_done(sequences, layout, force, rule_of(factory))  # the local runner's rule check too
         yield from done
         self.progress = Progress(total_frames=sum(len(s.frames) for s in todo))
         if not todo:

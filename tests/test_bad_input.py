@@ -235,6 +235,18 @@ def test_bench_output_into_a_missing_folder_is_refused_before_measuring(tmp_path
     assert not (tmp_path / "results").exists()
 
 
+def test_eval_results_into_a_missing_folder_is_refused_before_any_work(bundled_clip, tmp_path):
+    """ettrack-eval's --results follows the same rule: a missing parent is one line naming --results and --mkdirs,
+    before the export is opened (it does not exist here) or anything is tracked; nothing is created."""
+    target = tmp_path / "runs" / "today" / "RESULTS"
+    proc = run("ettrack-eval", "--no-progress", "--onnx", tmp_path / "no_export", "--dataset", bundled_clip,
+               "--format", "otb", "--results", target)
+    assert proc.returncode == 2, proc.stderr
+    line = one_error_line("ettrack-eval", proc.stderr, proc.stdout)
+    assert f"cannot write --results {target}: folder {target.parent} does not exist" in line and "--mkdirs" in line
+    assert proc.stdout == "" and not (tmp_path / "runs").exists()
+
+
 # ----------------------------------------------------------------------------- re-export into an old folder
 
 

@@ -23,6 +23,7 @@ from click.testing import CliRunner, Result
 
 from ettrack.eval.cli import EXIT_PARTIAL, main
 from ettrack.eval.datasets import load_dataset, read_ground_truth
+from ettrack.eval.evaluate import RULE_FILE
 from ettrack.eval.metrics import aggregate, evaluate_sequence
 
 from .bounds import F64_FEW_ULPS, F64_SUM_REL, RESULT_4_DECIMALS_ABS
@@ -235,8 +236,8 @@ def test_resume_and_force(demo_export: Path, otb_run: tuple[Result, Path], otb_d
     assert "tracked 1 sequence(s)" in r.stderr and f"({n - 1} already done, skipped" in r.stderr
     now = mtimes(ours)
     assert now["orbitB.txt"] != OLD_MTIME and now["orbitB_time.txt"] != OLD_MTIME
-    assert {k for k, v in now.items() if v == OLD_MTIME} == {f"{s}{x}" for s in names if s != "orbitB"
-                                                            for x in (".txt", "_time.txt", "_score.txt")}
+    assert {k for k, v in now.items() if v == OLD_MTIME} == {RULE_FILE} | {
+        f"{s}{x}" for s in names if s != "orbitB" for x in (".txt", "_time.txt", "_score.txt")}
     assert not list(ours.glob(".*.tmp")), "the stale partial file should have been replaced"
     # deterministic: one worker (here) gives what two workers gave
     assert (ours / "orbitB.txt").read_text() == original["orbitB.txt"]
@@ -246,8 +247,136 @@ def test_resume_and_force(demo_export: Path, otb_run: tuple[Result, Path], otb_d
     r = run_eval(*args, "--force", "--workers", 2)
     assert r.exit_code == 0, r.output
     assert f"tracked {n} sequence(s)" in r.stderr and "skipped" not in r.stderr
-    assert OLD_MTIME not in mtimes(ours).values()
+    assert {k for k, v in mtimes(ours).items() if v == OLD_MTIME} == {RULE_FILE}  # the same rule: kept as it was
     assert {k: (ours / k).read_text() for k in original} == original
+
+
+# -- 2b. the status rule recorded with the results ----------------------------------------------
+
+
+def only_error_line(result: Result) -> str:
+    """The one ``ettrack-eval: error:`` line of a refused run (exit 2): nothing else on stderr."""
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("ettrack-eval: error: "), result.stderr
+    return lines[0]
+
+
+def test_resume_under_another_rule_is_refused(demo_export: Path, tmp_path: Path) -> None:
+    """The status rule and re-detection are recorded before the first sequence; resuming an interrupted run under
+    another rule (--ray's path too, --force too) is one error line, exit 2, before anything is tracked or written;
+    under the same rule the run resumes, tracking only what is missing."""
+    from ettrack.model import DEMO_STATUS
+
+    root = tmp_path / "ds"
+    make_otb_seq(root, "orbitA", 0, 6)
+    make_otb_seq(root, "orbitB", 6, 12)
+    results = tmp_path / "RESULTS"
+    ours = results / "ettrack"
+    args = ("--onnx", demo_export, "--dataset", root, "--format", "otb", "--results", results)
+    rule = ("--redetect", "--redetect-budget", 2)
+    r = run_eval(*args, *rule)
+    assert r.exit_code == 0, r.output
+    assert json.loads((ours / RULE_FILE).read_text()) == {"status": DEMO_STATUS.to_dict(), "redetect": {"budget": 2}}
+    for f in ours.glob("orbitB*"):  # interrupted before orbitB was written
+        f.unlink()
+    stamp_old(ours)
+    before = mtimes(ours)
+    for other, theirs in (([], "without --redetect"), (["--redetect"], "--redetect --redetect-budget 1"),
+                          ([*rule, "--status-frames", 1], "--status-frames 1 --redetect --redetect-budget 2"),
+                          (["--force"], "without --redetect"), (["--ray", "local"], "without --redetect")):
+        line = only_error_line(run_eval(*args, *other))
+        assert f"{ours} holds results tracked with " in line, line
+        recorded, _, this_run = line.partition("; this run tracks with ")
+        assert recorded.endswith("--status-frames 3 --redetect --redetect-budget 2"), line
+        assert this_run.startswith(f"--status-quantity score --lost-below {DEMO_STATUS.lost_below!r} "), line
+        assert f"{theirs}: give the same options to resume" in this_run, line
+        assert mtimes(ours) == before, f"{other}: something was written"
+    r = run_eval(*args, *rule)
+    assert r.exit_code == 0, r.output
+    assert "tracked 1 sequence(s)" in r.stderr and "(1 already done, skipped" in r.stderr
+    assert all(mtimes(ours)[k] == OLD_MTIME for k in before)  # orbitA's files and the record untouched
+    assert len((ours / "orbitB_status.txt").read_text().splitlines()) == 6  # tracked with re-detection
+
+
+def test_results_without_a_rule_are_not_resumed(demo_export: Path, small_otb: Path, tmp_path: Path) -> None:
+    """A folder of results with no record (ettrack 0.3's, another tool's): its rule is unknown, so tracking into it
+    is refused (even with the options that happen to be the defaults); --results-only still scores it; the record
+    written by hand in its documented form lets the run resume."""
+    from ettrack.model import DEMO_STATUS
+
+    results = tmp_path / "RESULTS"
+    args = ("--onnx", demo_export, "--dataset", small_otb, "--format", "otb", "--results", results)
+    assert run_eval(*args).exit_code == 0
+    record = results / "ettrack" / RULE_FILE
+    record.unlink()  # as ettrack 0.3 left it
+    line = only_error_line(run_eval(*args))
+    assert f"{results / 'ettrack'} holds results but no {RULE_FILE}" in line and "ettrack 0.3" in line
+    assert not record.exists()
+    r = run_eval("--results-only", "--dataset", small_otb, "--format", "otb", "--results", results)
+    assert r.exit_code == 0, r.output
+    record.write_text(json.dumps({"status": DEMO_STATUS.to_dict(), "redetect": None}))
+    r = run_eval(*args)
+    assert r.exit_code == 0 and "(1 already done, skipped" in r.stderr, r.output
+    record.write_text("{not json")
+    line = only_error_line(run_eval(*args))
+    assert f"cannot read the tracking rule {record}" in line
+
+
+def test_runners_record_and_check_the_rule(demo_export: Path, small_otb: Path, tmp_path: Path) -> None:
+    """The API: run_sequences records the rule of its factory; a factory of another rule is refused by split_done,
+    the resume step RayRunner.run shares; an OpenCV peer's folder gets no record (its boxes follow no status rule)."""
+    from ettrack.common.errors import InputError
+    from ettrack.eval.evaluate import (
+        EttrackFactory,
+        PeerFactory,
+        ResultLayout,
+        TrackingRule,
+        rule_of,
+        run_sequences,
+        split_done,
+    )
+    from ettrack.eval.peers import PeerSpec
+    from ettrack.model import DEMO_STATUS
+
+    seqs = load_dataset(small_otb, "otb").sequences
+    layout = ResultLayout(tmp_path / "R", "api")
+    runs = list(run_sequences(EttrackFactory(str(demo_export)), seqs, layout))
+    assert [r.error for r in runs] == [None]
+    assert layout.read_rule() == TrackingRule(DEMO_STATUS, None)
+    other = EttrackFactory(str(demo_export), redetect_budget=1)
+    with pytest.raises(InputError, match="holds results tracked with .* without --redetect; this run tracks with"):
+        next(run_sequences(other, seqs, layout))
+    with pytest.raises(InputError, match="holds results tracked with"):
+        split_done(seqs, layout, force=True, rule=rule_of(other))
+    assert rule_of(PeerFactory(PeerSpec("nanotrack", tmp_path))) is None
+
+
+def test_results_only_scores_with_the_recorded_rule(tmp_path: Path) -> None:
+    """A folder recording its rule is scored with it, also when other thresholds are given (a note says so); a
+    folder without one takes the options, as before."""
+    data = tmp_path / "absence"
+    absent = absence_dataset(data)
+    results = tmp_path / "R"
+    hand_scored(data, absent, results / "ettrack")
+    hand_scored(data, absent, results / "norecord")
+    (results / "ettrack" / RULE_FILE).write_text(json.dumps(
+        {"status": {"lost_below": 0.85, "track_above": 0.95, "frames": 1, "quantity": "score"}, "redetect": None}))
+    r = run_eval("--results-only", "--dataset", data, "--format", "lasot", "--results", results)
+    assert r.exit_code == 0, r.output
+    trackers = json.loads((results / "summary.json").read_text())["trackers"]
+    assert trackers["ettrack"]["lost_vs_absent"]["params"]["frames"] == 1
+    assert trackers["ettrack"]["lost_vs_absent"]["fp"] == 4  # frames 1: lost on exactly the 4 low visible frames
+    assert trackers["norecord"]["lost_vs_absent"]["params"]["frames"] == 3  # the defaults
+    assert "note:" not in r.stderr
+    r = run_eval("--results-only", "--dataset", data, "--format", "lasot", "--results", results, "--status-frames", 2)
+    assert r.exit_code == 0, r.output
+    trackers = json.loads((results / "summary.json").read_text())["trackers"]
+    assert trackers["ettrack"]["lost_vs_absent"]["params"]["frames"] == 1
+    assert trackers["norecord"]["lost_vs_absent"]["params"]["frames"] == 2
+    assert (f"ettrack-eval: note: ettrack is scored with the status rule it was tracked with "
+            f"({results / 'ettrack' / RULE_FILE}), not the options given") in r.stderr
+    assert "norecord is scored" not in r.stderr
 
 
 # -- 3. --results-only with --compare: figures derived by hand ------------------------------------
@@ -501,6 +630,23 @@ def test_malformed_compare(small_otb: Path, tmp_path: Path, value: str, needle: 
     assert_error(r, 2, "ettrack-eval: error: ", needle)
 
 
+def test_results_folder_follows_the_mkdirs_rule(demo_export: Path, small_otb: Path, tmp_path: Path) -> None:
+    """--results is an output path as the other tools' are: a missing parent is refused before any work (the export
+    is not even opened) unless --mkdirs; the results folder itself is created; a file there is refused."""
+    results = tmp_path / "new" / "deeper" / "R"
+    args = ("--dataset", small_otb, "--format", "otb", "--results", results)
+    line = only_error_line(run_eval("--onnx", tmp_path / "no_export", *args))
+    assert f"cannot write --results {results}: folder {results.parent} does not exist" in line and "--mkdirs" in line
+    assert not (tmp_path / "new").exists()
+    r = run_eval("--onnx", demo_export, *args, "--mkdirs")
+    assert r.exit_code == 0, r.output
+    assert len(result_lines(results / "ettrack" / "orbitA.txt")) == 5 and (results / "summary.md").is_file()
+    (tmp_path / "file").write_text("x")
+    line = only_error_line(run_eval("--onnx", demo_export, "--dataset", small_otb, "--format", "otb",
+                                    "--results", tmp_path / "file"))
+    assert f"cannot write --results {tmp_path / 'file'}: it is a file, not a folder" in line
+
+
 def test_results_only_with_nothing_to_evaluate(small_otb: Path, tmp_path: Path) -> None:
     r = run_eval("--results-only", "--dataset", small_otb, "--format", "otb", "--results", tmp_path / "R")
     assert_error(r, 2, "nothing to evaluate")
@@ -530,7 +676,8 @@ def test_bad_sequences_fail_alone(demo_export: Path, tmp_path: Path) -> None:
     assert sorted(f[0] for f in summary["failed"]) == ["badcount", "ettrack/garbage"]
 
     # the good sequence is tracked, written and scored; the broken ones leave nothing behind
-    assert sorted(p.name for p in (results / "ettrack").iterdir()) == ["good.txt", "good_score.txt", "good_time.txt"]
+    assert sorted(p.name for p in (results / "ettrack").iterdir()) == ["good.txt", "good_score.txt", "good_time.txt",
+                                                                      RULE_FILE]
     assert len(result_lines(results / "ettrack" / "good.txt")) == 10
     ours = summary["trackers"]["ettrack"]
     assert ours["n_sequences"] == 1 and ours["missing"] == []  # garbage is listed once, under failed
@@ -670,6 +817,24 @@ def write_scores(path: Path, scores: np.ndarray) -> None:
     path.write_text("".join(f"{v:.6f}\n" for v in scores))
 
 
+def hand_scored(data: Path, absent: dict[str, np.ndarray], tracker: Path) -> None:
+    """A results folder of the absence clips: the ground truth as boxes; scores 0.1 on 10 frames from leave's
+    first absent frame and on occlude's frames 1..4 (visible), 0.99 elsewhere; plain_02001 without scores."""
+    tracker.mkdir(parents=True)
+    for name in ("leave_02000", "occlude_02000", "plain_02001"):
+        shutil.copy(data / name / "groundtruth.txt", tracker / f"{name}.txt")
+    g0 = int(np.flatnonzero(absent["leave_02000"])[0])
+    s_leave = np.full(40, 0.99)
+    s_leave[0] = np.nan
+    s_leave[g0:g0 + 10] = 0.1
+    write_scores(tracker / "leave_02000_score.txt", s_leave)
+    s_occ = np.full(40, 0.99)
+    s_occ[0] = np.nan
+    s_occ[1:5] = 0.1
+    write_scores(tracker / "occlude_02000_score.txt", s_occ)
+    # plain_02001: no absence labels (its score file would not matter); occlude has labels and scores.
+
+
 def test_lost_vs_absent_in_the_report_by_hand(tmp_path: Path) -> None:
     """Hand-made scores on generated clips: the report's precision/recall of ``lost`` are the hand-counted ones.
 
@@ -687,18 +852,7 @@ def test_lost_vs_absent_in_the_report_by_hand(tmp_path: Path) -> None:
     assert not occlude[:8].any(), "the design needs the occluded target visible on frames 0..7"
     results = tmp_path / "R"
     tracker = results / "ettrack"
-    tracker.mkdir(parents=True)
-    for name in ("leave_02000", "occlude_02000", "plain_02001"):
-        shutil.copy(data / name / "groundtruth.txt", tracker / f"{name}.txt")
-    s_leave = np.full(40, 0.99)
-    s_leave[0] = np.nan
-    s_leave[g0:g0 + 10] = 0.1
-    write_scores(tracker / "leave_02000_score.txt", s_leave)
-    s_occ = np.full(40, 0.99)
-    s_occ[0] = np.nan
-    s_occ[1:5] = 0.1
-    write_scores(tracker / "occlude_02000_score.txt", s_occ)
-    # plain_02001: no absence labels (its score file would not matter); occlude has labels and scores.
+    hand_scored(data, absent, tracker)
 
     r = run_eval("--results-only", "--dataset", data, "--format", "lasot", "--results", results)
     assert r.exit_code == 0, r.output
