@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from functools import partial
 from pathlib import Path
 from typing import Protocol
 
@@ -15,6 +16,7 @@ from ettrack.common.errors import InputError, ModelFileError
 from ettrack.common.params import TrackerParams
 
 from .manifest import EXPORT_ID_KEY, GraphSpec, Manifest, check_graph_io, check_score_side, declared_side, load_manifest
+from .verification import ensure_verified
 
 
 @dataclass(frozen=True)
@@ -216,7 +218,7 @@ def load_backend(
 
         loaded = OpenVINOBackend.load(onnx_dir, precision=precision, threads=threads)
     if verify:
-        from .verification import ensure_verified
-
-        ensure_verified(onnx_dir, loaded, backend, precision, threads=threads, notify=notify)
+        # the reference is opened only if the check runs (not for a record that holds)
+        ensure_verified(partial(GraphPair.load, onnx_dir, SessionConfig(threads=threads)), loaded, backend, precision,
+                        notify=notify)
     return loaded

@@ -16,8 +16,16 @@ file per key (export id, backend, precision, CPU, instruction sets, oneDNN
 cap, library versions: :func:`cache_path`), written atomically. A later load
 with the same key reads it; an unwritable cache is a one-line warning, and
 the check then runs again on the next load. A record in the manifest, written
-by ``ettrack-export --verify-backend`` at export time (``force=True``, the one
-writer of the manifest here), counts when it matches the same key.
+by ``ettrack-export --verify-backend`` at export time
+(:func:`~.export_check.record_backend_check`, the one writer of such records),
+counts when it matches the same key.
+
+This module compares backends it is handed and never opens an export itself:
+the onnxruntime fp32 reference comes from its caller (:func:`~.session.load_backend`,
+which opens it only when a check really runs), and the tracking agreement of
+the export-time check, which needs the tracker, lives above the tracker in
+:mod:`.export_check`. So the tracker, which loads its backend through
+:func:`~.session.load_backend`, and this module never import each other.
 
 The first-use check compares the crops only, no tracking: on the 2-core Xeon
 (loaded by other jobs) the crop comparison of OpenVINO fp32 took 31-35 s and
@@ -43,15 +51,12 @@ import numpy as np
 
 from ettrack.common.cpu import RELEVANT_FLAGS, cpu_flags, cpu_model, has_native_bf16
 from ettrack.common.errors import EttrackError
-from ettrack.common.geometry import iou
 from ettrack.common.parity import FP32_BOUND
 from ettrack.common.util import ettrack_version, write_atomic
 
-from .manifest import MANIFEST_NAME, write_manifest
-
 __all__ = ["BACKENDS_KEY", "CACHE_SUBDIR", "DEFAULT_BOUND", "REFERENCE", "VERIFY_SEED", "BackendMismatchError",
            "cache_dir", "cache_key", "cache_path", "describe", "ensure_verified", "environment", "is_current",
-           "verification_crops", "verify_backend"]
+           "refuse_mismatch", "say", "verification_crops", "verify_backend"]
 
 #: Seed of the export's verification crops (``ettrack.export.exporter.verify_parity`` draws them from here too).
 VERIFY_SEED = 20230103
@@ -162,38 +167,19 @@ def cache_path(key: dict[str, Any]) -> Path:
     return cache_dir() / CACHE_SUBDIR / "".join(c if c.isalnum() or c in "-._" else "_" for c in name)
 
 
-def _track_bundled(reference: Any, candidate: Any) -> dict[str, Any]:
-    """Mean / min per-frame IoU of the candidate's tracker vs the fp32 tracker on the bundled clip."""
-    from .boxes import read_init_file
-    from .data import BUNDLED_CLIP
-    from .loop import read_image_files, track_clip
-    from .tracker import Tracker
-
-    frames = list(read_image_files(sorted((BUNDLED_CLIP / "img").glob("*.jpg"))))
-    box = read_init_file(BUNDLED_CLIP / "groundtruth_rect.txt")
-    ref = track_clip(Tracker(backend=reference), frames, [box]).first_target
-    got = track_clip(Tracker(backend=candidate), frames, [box]).first_target
-    overlap = iou(got[1:], ref[1:])
-    return {"clip": f"bundled {BUNDLED_CLIP.name} (ettrack.runtime.data.BUNDLED_CLIP)", "frames": len(frames),
-            "mean_iou": float(overlap.mean()), "min_iou": float(overlap.min())}
-
-
-def verify_backend(onnx_dir: str | Path, candidate: Any, backend: str, precision: str,
-                   threads: int | None = None, reference: Any = None, tracking: bool = True) -> dict[str, Any]:
-    """The record of ``candidate`` (``backend``/``precision``, loaded from ``onnx_dir``) vs onnxruntime fp32.
+def verify_backend(reference: Any, candidate: Any, backend: str, precision: str) -> dict[str, Any]:
+    """The record of ``candidate`` (``backend``/``precision``) vs ``reference``, the export's onnxruntime fp32.
 
     Max abs differences on the export's verification crops in the network's
     units (:func:`~.openvino_backend.compare_backends`, through
     :mod:`ettrack.common.parity`), the bound for fp32 and whether it held,
-    with ``tracking`` the tracking agreement on the bundled clip, the
-    environment (:func:`environment`), the graphs' checksums and the date.
+    the environment (:func:`environment`), the graphs' checksums and the date.
+    The export-time check adds the tracking agreement
+    (:func:`~.export_check.record_backend_check`).
     """
     from .openvino_backend import compare_backends
-    from .session import GraphPair, SessionConfig
 
     manifest = candidate.manifest
-    if reference is None:
-        reference = GraphPair.load(onnx_dir, SessionConfig(threads=threads))
     batches, sizes = _export_cases(manifest.raw, manifest.search_sizes)
     cases: list[dict[str, Any]] = []
     worst, units = 0.0, ""
@@ -209,22 +195,10 @@ def verify_backend(onnx_dir: str | Path, candidate: Any, backend: str, precision
         "max_abs": worst, "units": units, "bound": bound, "passed": (worst <= bound) if bound is not None else None,
         "cases": cases,
     }
-    if tracking:
-        entry["tracking"] = _track_bundled(reference, candidate)
     entry.update(environment(backend, candidate))
     entry["graphs"] = _graphs(candidate, precision)
     entry["date"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     return entry
-
-
-def _record_in_manifest(onnx_dir: Path, key: str, entry: dict[str, Any], export_id: str) -> bool:
-    """Write ``entry`` into the manifest as it is now on disk (export time only: ``ensure_verified(force=True)``)."""
-    raw = json.loads((onnx_dir / MANIFEST_NAME).read_text())
-    if raw.get("export_id") != export_id:
-        return False  # the folder was exported anew meanwhile: this record is not about its graphs
-    raw.setdefault(BACKENDS_KEY, {})[key] = entry
-    write_manifest(onnx_dir, raw)
-    return True
 
 
 def _read_cached(path: Path) -> Any:
@@ -234,7 +208,8 @@ def _read_cached(path: Path) -> Any:
         return None  # absent, unreadable or half-written by hand: checked again
 
 
-def _say(notify: Notify, text: str, warning: bool = False) -> None:
+def say(notify: Notify, text: str, warning: bool = False) -> None:
+    """A check's one-line message to ``notify``, else to stderr (``ettrack: ...``); a warning starts ``warning: ``."""
     text = f"warning: {text}" if warning else text
     if notify is not None:
         notify(text)
@@ -253,58 +228,52 @@ def describe(entry: dict[str, Any]) -> str:
     return text
 
 
-def ensure_verified(onnx_dir: str | Path, loaded: Any, backend: str, precision: str, threads: int | None = None,
-                    notify: Notify = None, force: bool = False) -> dict[str, Any] | None:
+def ensure_verified(open_reference: Callable[[], Any], loaded: Any, backend: str, precision: str,
+                    notify: Notify = None) -> dict[str, Any] | None:
     """Check ``loaded`` once per key (see the module docstring); returns its record.
 
     onnxruntime fp32, the reference, has nothing to check (None). A matching
     record in the manifest or the cache is used as it is; otherwise the check
-    runs, said first in one line (what, how long, where it is recorded, how to
-    skip it), and is recorded in the cache. ``force`` is the export's own
-    check (``ettrack-export --verify-backend``): it always runs, tracks the
-    bundled clip too, and records in the manifest. ``notify`` receives the
+    runs against ``open_reference()`` (the export's onnxruntime fp32, opened
+    only then), said first in one line (what, how long, where it is recorded,
+    how to skip it), and is recorded in the cache. ``notify`` receives the
     one-line messages (a warning starts with ``"warning: "``); without it they
     go to stderr. Raises :class:`BackendMismatchError` when fp32 is outside
     the export's bound.
     """
     if (backend, precision) == REFERENCE:
         return None
-    onnx_dir = Path(onnx_dir)
     name = f"{backend}/{precision}"
     manifest = loaded.manifest
     env, graphs, bound = environment(backend, loaded), _graphs(loaded, precision), _bound(manifest.raw, precision)
-    if force:
-        _say(notify, f"checking {name} against onnxruntime fp32 on the export's verification crops and the bundled "
-                     f"clip, recorded in {onnx_dir / MANIFEST_NAME} ...")
-        entry = verify_backend(onnx_dir, loaded, backend, precision, threads, tracking=True)
-        _say(notify, f"{name}: {describe(entry)}")
-        try:
-            if not _record_in_manifest(onnx_dir, name, entry, manifest.export_id):
-                _say(notify, f"{onnx_dir / MANIFEST_NAME} now belongs to another export: the {name} figures were "
-                             "not recorded", warning=True)
-        except (OSError, ValueError) as e:
-            _say(notify, f"the {name} figures could not be recorded in {onnx_dir / MANIFEST_NAME} "
-                         f"({getattr(e, 'strerror', None) or e})", warning=True)
-    else:
-        entry = (manifest.raw.get(BACKENDS_KEY) or {}).get(name)
-        if not is_current(entry, env, graphs, bound):
-            key = cache_key(manifest.export_id, backend, precision, env)
-            path = cache_path(key)
-            entry = _read_cached(path)
-            if not is_current(entry, env, graphs, bound) or entry.get("export_id") != manifest.export_id:
-                _say(notify, f"checking {name} against onnxruntime fp32 on the export's verification crops "
-                             f"({CHECK_TAKES}, once per export, backend, precision, CPU and library versions; "
-                             f"recorded in {path.parent}); --no-verify (verify=False) skips it")
-                entry = {**verify_backend(onnx_dir, loaded, backend, precision, threads, tracking=False),
-                         "export_id": manifest.export_id}
-                _say(notify, f"{name}: {describe(entry)}")
-                try:
-                    path.parent.mkdir(parents=True, exist_ok=True)
-                    write_atomic(path, json.dumps(entry, indent=2) + "\n")
-                except OSError as e:
-                    _say(notify, f"the {name} figures could not be recorded in {path.parent} "
-                                 f"({getattr(e, 'strerror', None) or e}); it will be checked again on the next load",
-                         warning=True)
+    entry = (manifest.raw.get(BACKENDS_KEY) or {}).get(name)
+    if not is_current(entry, env, graphs, bound):
+        key = cache_key(manifest.export_id, backend, precision, env)
+        path = cache_path(key)
+        entry = _read_cached(path)
+        if not is_current(entry, env, graphs, bound) or entry.get("export_id") != manifest.export_id:
+            say(notify, f"checking {name} against onnxruntime fp32 on the export's verification crops "
+                        f"({CHECK_TAKES}, once per export, backend, precision, CPU and library versions; "
+                        f"recorded in {path.parent}); --no-verify (verify=False) skips it")
+            entry = {**verify_backend(open_reference(), loaded, backend, precision), "export_id": manifest.export_id}
+            say(notify, f"{name}: {describe(entry)}")
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                write_atomic(path, json.dumps(entry, indent=2) + "\n")
+            except OSError as e:
+                say(notify, f"the {name} figures could not be recorded in {path.parent} "
+                            f"({getattr(e, 'strerror', None) or e}); it will be checked again on the next load",
+                    warning=True)
+    refuse_mismatch(name, entry)
+    return entry
+
+
+def refuse_mismatch(name: str, entry: dict[str, Any]) -> None:
+    """Raise :class:`BackendMismatchError` for a record whose fp32 figures are outside the export's bound.
+
+    Said with the figures and where they were measured, since on another CPU
+    or library version the same backend may well pass.
+    """
     if entry.get("passed") is False:
         libs = ", ".join(f"{k} {v}" for k, v in entry["versions"].items())
         raise BackendMismatchError(
@@ -313,4 +282,3 @@ def ensure_verified(onnx_dir: str | Path, loaded: Any, backend: str, precision: 
             f"this CPU ({entry['cpu']}; {libs}; measured {entry.get('date', '?')}): its boxes would not be the "
             "reference tracker's; use --backend onnxruntime"
         )
-    return entry
