@@ -2,7 +2,10 @@
 
 Each package may import only the ettrack packages its arrow points to, and
 only the third-party roots its job allows; no module imports another module's
-private (``_name``) members. The runtime tracks with torch and onnx blocked.
+private (``_name``) members; no module of ettrack imports itself round a
+circle, a lazy import inside a function included (a circle means the two
+modules' jobs are tangled: the shared piece belongs elsewhere). The runtime
+tracks with torch and onnx blocked.
 """
 
 from __future__ import annotations
@@ -11,6 +14,8 @@ import ast
 import json
 import subprocess
 import sys
+from collections import deque
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 import pytest
@@ -96,6 +101,112 @@ def test_package_sources_follow_the_rules():
     for pkg, f, module, is_package in files:
         bad.extend(f"{f.relative_to(REPO)}:{v}" for v in violations(pkg, module, f.read_text(), is_package))
     assert not bad, "\n".join(bad)
+
+
+def module_edges(module: str, source: str, is_package: bool, known: Iterable[str]) -> set[str]:
+    """The ettrack modules in ``known`` that ``module``'s imports (anywhere in it, functions included) load.
+
+    ``from pkg import name`` loads ``pkg.name`` where that is a module, else
+    ``pkg`` itself (its ``__init__``); the parent packages Python loads on the
+    way to a submodule are not counted (every submodule would otherwise
+    circle back through its package's ``__init__``).
+    """
+    known = set(known)
+    out: set[str] = set()
+    for _, name, names in _imports(ast.parse(source), module, is_package):
+        submodules = {f"{name}.{n}" for n in names} & known
+        out |= submodules
+        if name in known and (not names or len(submodules) < len(names)):
+            out.add(name)
+    out.discard(module)
+    return out
+
+
+def import_graph() -> dict[str, set[str]]:
+    """Every ettrack module -> the ettrack modules it imports, read with ``ast`` (nothing is imported)."""
+    files = _sources()
+    known = {module for _, _, module, _ in files}
+    return {module: module_edges(module, f.read_text(), is_package, known) for _, f, module, is_package in files}
+
+
+def import_cycles(graph: Mapping[str, Iterable[str]]) -> list[list[str]]:
+    """One circle per strongly connected group of ``graph`` (Tarjan), each ``[a, b, ..., a]``, shortest from its
+    smallest module; [] when the graph is acyclic."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    groups: list[set[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            group = set()
+            while not group or w != v:
+                w = stack.pop()
+                group.add(w)
+            if len(group) > 1:
+                groups.append(group)
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return sorted(_shortest_circle(graph, g) for g in groups)
+
+
+def _shortest_circle(graph: Mapping[str, Iterable[str]], group: set[str]) -> list[str]:
+    """The shortest circle from ``group``'s smallest module back to it, inside the group (breadth first)."""
+    start = min(group)
+    came_from: dict[str, str] = {}
+    queue = deque([start])
+    while queue:
+        v = queue.popleft()
+        for w in sorted(graph.get(v, ())):
+            if w == start:
+                back = [v]
+                while back[-1] != start:
+                    back.append(came_from[back[-1]])
+                return [*reversed(back), start]
+            if w in group and w not in came_from:
+                came_from[w] = v
+                queue.append(w)
+    raise AssertionError(f"no circle through {start}")  # a strongly connected group always has one
+
+
+def test_no_module_imports_itself_round_a_circle():
+    graph = import_graph()
+    assert "ettrack.runtime.verification" in graph["ettrack.runtime.session"]  # the reader sees lazy imports too
+    circles = import_cycles(graph)
+    assert not circles, "import circles:\n" + "\n".join(" -> ".join(c) for c in circles)
+
+
+@pytest.mark.parametrize("graph, expected", [
+    ({"a": {"b"}, "b": {"c"}, "c": set()}, []),
+    ({"a": {"b"}, "b": {"a"}}, [["a", "b", "a"]]),
+    ({"s": {"v"}, "v": {"t", "x"}, "t": {"s"}, "x": set()}, [["s", "v", "t", "s"]]),
+    ({"a": {"b", "c"}, "b": {"c"}, "c": {"a"}, "d": {"e"}, "e": {"d"}}, [["a", "c", "a"], ["d", "e", "d"]]),
+])
+def test_the_circle_finder_names_each_circle(graph, expected):
+    assert import_cycles(graph) == expected
+
+
+@pytest.mark.parametrize("src, expected", [
+    ("def f():\n    from .live import is_stream_url\n", {"ettrack.runtime.live"}),  # a lazy import is an edge
+    ("from . import track_math as tm\n", {"ettrack.runtime.track_math"}),
+    ("from ettrack.runtime import Tracker\n", {"ettrack.runtime"}),  # the package's __init__
+    ("import ettrack.common.params\nfrom ..common import params\n", {"ettrack.common.params"}),
+    ("import numpy\nfrom .sources import to_bgr\n", set()),  # sources: the module itself
+])
+def test_the_graph_reader_sees(src, expected):
+    known = {"ettrack.runtime", "ettrack.runtime.live", "ettrack.runtime.track_math", "ettrack.runtime.sources",
+             "ettrack.common.params"}
+    assert module_edges("ettrack.runtime.sources", src, False, known) == expected
 
 
 def test_every_package_folder_is_covered():
