@@ -47,11 +47,23 @@ demo: $(DEMO_STAMP)
 lint: setup
 	$(VENV)/bin/ruff check .
 
-# Everything (about 15 min on a quiet 2-core machine; docs/testing.md), the slowest 15 printed at the end.
-# pytest's exit status 5 (no tests collected) fails here like any other: a run that checked nothing is no pass.
+# Everything, on TEST_WORKERS pytest-xdist workers (default: one per core; each test file runs on one worker, and the
+# run's exports, traces and C++ build are made once and shared: tests/once.py), the slowest 15 printed at the end,
+# then the run's wall time against the budget of docs/testing.md (12 min on a quiet 2-core machine): a test added
+# later must keep to it. pytest's exit status 5 (no tests collected) fails here like any other: a run that checked
+# nothing is no pass.
+TEST_WORKERS ?= $(shell nproc 2>/dev/null || echo 2)
+TEST_BUDGET_S := 720
+XDIST = -n $(TEST_WORKERS) --dist loadscope
+
 test: lint
-	@$(PY) -m pytest -q --durations=15 $(PYTEST_ARGS); rc=$$?; \
+	@start=$$(date +%s); \
+	$(PY) -m pytest -q $(XDIST) --durations=15 $(PYTEST_ARGS); rc=$$?; \
+	took=$$(( $$(date +%s) - start )); \
 	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests (exit 5): nothing was checked" >&2; fi; \
+	if [ $$took -le $(TEST_BUDGET_S) ]; then verdict="within"; else verdict="OVER"; fi; \
+	echo "make test: $$took s wall ($$((took / 60)) min $$((took % 60)) s) on $(TEST_WORKERS) workers, $$verdict the" \
+		"$(TEST_BUDGET_S) s budget (docs/testing.md)"; \
 	exit $$rc
 
 # Demo weights that track: the three-stage synthetic-data recipe of ettrack.train.recipe (about
@@ -115,7 +127,7 @@ bench: setup
 # The edit loop (under 3 min): no exports, no wheel builds, no clusters (the tests marked slow, and every test
 # that uses an export fixture: tests/conftest.py marks those).
 test-fast: setup
-	@$(PY) -m pytest -q -m "not slow" --durations=10 $(PYTEST_ARGS); rc=$$?; \
+	@$(PY) -m pytest -q $(XDIST) -m "not slow" --durations=10 $(PYTEST_ARGS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "make test-fast: pytest collected no tests (exit 5): nothing was checked" >&2; fi; \
 	exit $$rc
 

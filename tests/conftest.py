@@ -16,7 +16,6 @@ import importlib.util
 import json
 import os
 import shutil
-import subprocess
 import sys
 import tempfile
 from collections.abc import Callable, Iterator
@@ -24,6 +23,8 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
+
+from . import once
 
 # No test run sends telemetry, whatever it imports first (ettrack.common sets the same for users).
 os.environ.setdefault("ORT_DISABLE_TELEMETRY", "1")
@@ -148,64 +149,75 @@ def ref_ckpt() -> Path:
     return need(REF_CKPT)
 
 
-def pytest_collection_finish(session: pytest.Session) -> None:
-    """Start ``ref_export``'s trace in the background as soon as the run's tests are known, where one needs it.
+def _needed(session: pytest.Session, fixtures: set[str]) -> bool:
+    return any(fixtures.intersection(getattr(item, "fixturenames", ())) for item in session.items)
 
-    The first test that needs it comes minutes into the run (after the files
-    that use ``demo_export``), so ``ettrack-export`` in a subprocess traces it
-    on the other core meanwhile: ~40 s off the run's wall time, the same export
-    as the in-process one (the CLI's defaults are ``ExportConfig``'s).
-    """
+
+def _export_tool() -> Path | None:
     tool = Path(sys.executable).parent / "ettrack-export"
-    if not REF_CKPT.is_file() or not tool.is_file() or importlib.util.find_spec("torch") is None:
+    return tool if tool.is_file() and importlib.util.find_spec("torch") is not None else None
+
+
+def pytest_collection_finish(session: pytest.Session) -> None:
+    """Start the run's two traces in the background as soon as its tests are known, where one needs them.
+
+    ``ettrack-export`` in a subprocess traces the demo weights and the
+    reference checkpoint (1-2 min each) while the first tests run, once per
+    run however many xdist workers there are (tests/once.py): no worker sits
+    waiting on a trace it could have overlapped. The CLI's defaults are
+    ``ExportConfig``'s, so these are the in-process exports' twins.
+    """
+    tool = _export_tool()
+    if tool is None:
         return
-    if not any("ref_export" in getattr(item, "fixturenames", ()) for item in session.items):
-        return
-    base = Path(tempfile.mkdtemp(prefix="ettrack-test-ref-"))
-    log = open(base / "export.log", "w")  # closed in pytest_unconfigure
-    proc = subprocess.Popen([str(tool), str(REF_CKPT), str(base / "export")], stdout=log, stderr=subprocess.STDOUT,
-                            stdin=subprocess.DEVNULL)
-    session.config._ettrack_ref_export = (proc, base, log)  # type: ignore[attr-defined]
+    if _needed(session, {"demo_export", "demo_int8_export"}) or _needed(session, {"ref_export"}):
+        from ettrack.model import DEMO_WEIGHTS
+
+        root = once.run_root(session.config)
+        jobs = [("demo_export", DEMO_WEIGHTS, {"demo_export", "demo_int8_export"}), ("ref_export", REF_CKPT, {"ref_export"})]
+        for name, ckpt, fixtures in jobs:
+            if Path(ckpt).is_file() and _needed(session, fixtures):
+                once.start_background(session.config, name, [str(tool), str(ckpt), str(root / name)])
+
+
+def _session_export(request: pytest.FixtureRequest, name: str, ckpt: Path) -> Path:
+    """The export ``name`` of ``ckpt``: the background trace's (waited for), else made here once for the run."""
+    config = request.config
+    if once.started(config, name):
+        rc, log = once.wait_background(config, name)
+        if rc != 0:
+            pytest.fail(f"ettrack-export of {ckpt} failed (exit {rc}): {log}")
+        return once.run_root(config) / name
+
+    def build(out: Path) -> None:
+        from ettrack.export.exporter import ExportConfig, run_export
+
+        run_export(ExportConfig(checkpoint=ckpt, out_dir=out), progress=lambda _m: None)
+
+    return once.shared(config, name, build)
 
 
 @pytest.fixture(scope="session")
-def ref_export(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory,
-               ref_ckpt: Path) -> Iterator[Path]:
+def ref_export(request: pytest.FixtureRequest, ref_ckpt: Path) -> Iterator[Path]:
     """template.onnx + search.onnx + manifest.json exported (and verified) from the fixture checkpoint; read-only."""
     pytest.importorskip("torch")
-    background = getattr(request.config, "_ettrack_ref_export", None)
-    if background is not None:  # started by pytest_collection_finish
-        proc, base, log = background
-        if proc.wait(timeout=1800) != 0:
-            log.flush()
-            pytest.fail(f"ettrack-export of {ref_ckpt} failed (exit {proc.returncode}): "
-                        f"{(base / 'export.log').read_text()[-2000:]}")
-        yield from _shared(base / "export")
-        return
-    from ettrack.export.exporter import ExportConfig, run_export
-
-    out = tmp_path_factory.mktemp("ref_export")
-    run_export(ExportConfig(checkpoint=ref_ckpt, out_dir=out), progress=lambda _m: None)
-    yield from _shared(out)
+    yield from _shared(_session_export(request, "ref_export", ref_ckpt))
 
 
 @pytest.fixture(scope="session")
-def demo_export(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+def demo_export(request: pytest.FixtureRequest) -> Iterator[Path]:
     """The shipped demo weights exported (and verified), fp32; read-only.
 
     For tests that need trained weights without ../shared.
     """
     pytest.importorskip("torch")
-    from ettrack.export.exporter import ExportConfig, run_export
     from ettrack.model import DEMO_WEIGHTS
 
-    out = tmp_path_factory.mktemp("demo_export")
-    run_export(ExportConfig(checkpoint=DEMO_WEIGHTS, out_dir=out), progress=lambda _m: None)
-    yield from _shared(out)
+    yield from _shared(_session_export(request, "demo_export", DEMO_WEIGHTS))
 
 
 @pytest.fixture(scope="session")
-def demo_int8_export(tmp_path_factory: pytest.TempPathFactory, demo_export: Path, bundled_clip: Path) -> Iterator[Path]:
+def demo_int8_export(request: pytest.FixtureRequest, demo_export: Path, bundled_clip: Path) -> Iterator[Path]:
     """``demo_export`` with the int8 variant added, as ``ettrack-export --int8`` adds it; read-only.
 
     The fp32 graphs are ``demo_export``'s own (hard-linked: the same export,
@@ -216,10 +228,12 @@ def demo_int8_export(tmp_path_factory: pytest.TempPathFactory, demo_export: Path
     pytest.importorskip("onnxruntime.quantization")
     from ettrack.export.int8 import CalibrationSource, add_int8_variant
 
-    out = export_copy(demo_export, tmp_path_factory.mktemp("demo_int8_export") / "export")
-    add_int8_variant(out, [CalibrationSource(bundled_clip, max_frames=INT8_CALIBRATION_FRAMES)],
-                     progress=lambda _m: None)
-    yield from _shared(out)
+    def build(out: Path) -> None:
+        export_copy(demo_export, out)
+        add_int8_variant(out, [CalibrationSource(bundled_clip, max_frames=INT8_CALIBRATION_FRAMES)],
+                         progress=lambda _m: None)
+
+    yield from _shared(once.shared(request.config, "demo_int8_export", build))
 
 
 @pytest.fixture(scope="session")
@@ -270,22 +284,26 @@ def pytest_unconfigure(config: pytest.Config) -> None:
     folder = getattr(config, "_ettrack_cache", None)
     if folder:
         shutil.rmtree(folder, ignore_errors=True)
-    background = getattr(config, "_ettrack_ref_export", None)
-    if background is not None:  # the background export of pytest_collection_finish: stopped if still running
-        proc, base, log = background
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        log.close()
-        shutil.rmtree(base, ignore_errors=True)
+    once.stop_background(config)  # the background traces of pytest_collection_finish, if still running
+
+
+#: The files that take longest, longest first (seconds in a whole run on a 2-core AMD EPYC Zen 3, December 2026:
+#: docs/testing.md). ``make test`` hands whole files to its xdist workers (``--dist loadscope``) in collection order,
+#: each worker taking the next as it runs dry, so the longest going first keeps one long file from running alone at
+#: the end while the other worker idles. Files not named keep their order, after these.
+LONGEST_FIRST = ("test_wheel.py", "test_cpp.py", "test_backends.py", "test_ray.py", "test_eval.py", "test_bench.py",
+                 "test_openvino.py", "test_redetect_cli.py", "test_int8.py", "test_cli_track.py", "test_absence.py",
+                 "test_nncf.py", "test_cli_live.py", "test_tracker.py", "test_redetect.py", "test_api.py")
 
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Mark ``slow`` every test that needs an export (before ``-m`` deselects by mark)."""
+    """Mark ``slow`` every test that needs an export (before ``-m`` deselects by mark); the longest files first."""
     for item in items:
         if EXPORTING_FIXTURES.intersection(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.slow)
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: a file's tests keep their order
 
 
 

@@ -31,6 +31,7 @@ from ettrack.runtime.cli import main as track_main
 from ettrack.runtime.sources import list_images, read_capture
 from ettrack.runtime.status import status_sequence
 
+from . import once
 from .conftest import OTB_CROSSING, VOT_BAG
 from .cpus import CPU_KINDS, pretend_cpu
 from .mjpeg_server import MjpegServer, SilentServer
@@ -85,18 +86,23 @@ def _run(cmd: list[str], **kwargs) -> subprocess.CompletedProcess:
 
 
 @pytest.fixture(scope="session")
-def cpp_tool() -> Path:
-    """build/cpp/ettrack-track-cpp, configured and built (incrementally) once per session."""
+def cpp_tool(request: pytest.FixtureRequest) -> Path:
+    """build/cpp/ettrack-track-cpp, configured and built (incrementally) once per run, whichever worker asks first
+    (tests/once.py: a checkout has one build folder)."""
     missing = _toolchain_missing()
     if missing:
         if os.environ.get("ETTRACK_REQUIRE_CPP"):
             pytest.fail(f"ETTRACK_REQUIRE_CPP is set but the C++ toolchain is incomplete: {missing}")
         pytest.skip(f"C++ runtime not built: {missing}")
-    conf = _run(["cmake", "-S", REPO / "cpp", "-B", BUILD, "-DCMAKE_BUILD_TYPE=Release",
-                 f"-DOpenVINO_DIR={_openvino_cmake_dir()}"])
-    assert conf.returncode == 0, conf.stdout[-2000:] + conf.stderr[-2000:]
-    build = _run(["cmake", "--build", BUILD, "-j2"])
-    assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
+
+    def build(_folder: Path) -> None:
+        conf = _run(["cmake", "-S", REPO / "cpp", "-B", BUILD, "-DCMAKE_BUILD_TYPE=Release",
+                     f"-DOpenVINO_DIR={_openvino_cmake_dir()}"])
+        assert conf.returncode == 0, conf.stdout[-2000:] + conf.stderr[-2000:]
+        made = _run(["cmake", "--build", BUILD, "-j2"])
+        assert made.returncode == 0, made.stdout[-3000:] + made.stderr[-3000:]
+
+    once.shared(request.config, "cpp_build", build)
     assert TOOL.is_file()
     return TOOL
 
