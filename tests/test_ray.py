@@ -32,7 +32,7 @@ from pathlib import Path
 import pytest
 
 from ettrack.eval.datasets import load_dataset
-from ettrack.eval.evaluate import EttrackFactory, PeerFactory, ResultLayout, run_sequences
+from ettrack.eval.evaluate import RULE_FILE, EttrackFactory, PeerFactory, ResultLayout, run_sequences
 from ettrack.eval.peers import PeerSpec
 
 from .conftest import REPO, SHARED
@@ -316,7 +316,9 @@ def test_corrupt_frame_fails_alone_not_retried(ray_cluster: RayCluster, demo_exp
     assert by_name["clipA"]["error"] is None
     error = by_name["broken"]["error"]
     assert error.startswith("cannot read image") and "broken/img/0005.jpg" in error, error
-    assert sorted(p.name for p in (results / "ettrack").iterdir()) == sorted(result_files(local_results / "ettrack", "clipA"))
+    # the broken clip left no file: only clipA's and the folder's record of its tracking rule
+    assert sorted(p.name for p in (results / "ettrack").iterdir()) == sorted(
+        [*result_files(local_results / "ettrack", "clipA"), RULE_FILE])
     assert_same_boxes(results, local_results, "ettrack", ["clipA"])
     # returned by the task, not raised: one attempt, counted on the node that ran it
     assert sum(n["sequences"] for n in summary["summary"]["nodes"]) == 2
@@ -328,7 +330,7 @@ def test_corrupt_frame_fails_alone_not_retried(ray_cluster: RayCluster, demo_exp
 def test_node_that_cannot_see_the_dataset_names_itself(ray_cluster: RayCluster, demo_export: Path, clips: Path,
                                                        tmp_path: Path) -> None:
     """The driver alone sees the dataset (bind-mounted in a mount namespace of its own): each sequence fails
-    with the node's name and the path, once, and nothing is written."""
+    with the node's name and the path, once, and no result is written."""
     hidden = tmp_path / "only_the_driver_sees_this"
     hidden.mkdir()
     results, out = tmp_path / "RESULTS", tmp_path / "runs.jsonl"
@@ -341,7 +343,8 @@ def test_node_that_cannot_see_the_dataset_names_itself(ray_cluster: RayCluster, 
     for x in runs:
         assert "(127.0.0.1, node " in x["error"], x["error"]
         assert f"cannot see {hidden / x['name'] / 'img'}: every node must see the dataset" in x["error"]
-    assert not (results / "ettrack").exists() or not list((results / "ettrack").iterdir())
+    written = {p.name for p in (results / "ettrack").iterdir()} if (results / "ettrack").exists() else set()
+    assert written <= {RULE_FILE}, written  # no result: at most the folder's record of its tracking rule
 
 
 # -- the driver losing its cluster -----------------------------------------------------------------------------
