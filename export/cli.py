@@ -161,8 +161,9 @@ def verify_backend(out_dir: Path, backend: str, precision: str) -> str:
     """
     from ettrack.runtime.manifest import load_manifest
     from ettrack.runtime.openvino_backend import BackendUnavailableError
-    from ettrack.runtime.verification import BackendMismatchError, describe, ensure_verified
+    from ettrack.runtime.verification import BackendMismatchError, describe
 
+    from .backend_check import record_backend_check
     from .exporter import ExportError
 
     key = f"{backend}/{precision}"
@@ -178,8 +179,8 @@ def verify_backend(out_dir: Path, backend: str, precision: str) -> str:
             return f"{key}: not checked: {e}"
         raise
     try:
-        entry = ensure_verified(out_dir, loaded, backend, precision, force=True,
-                                notify=lambda m: click.echo(f"{PROG}: {m}", err=True))
+        entry = record_backend_check(out_dir, loaded, backend, precision,
+                                     notify=lambda m: click.echo(f"{PROG}: {m}", err=True))
     except BackendMismatchError as e:
         raise ExportError(f"{e} (the export in {out_dir} is complete; the figures are in its manifest)") from None
     return f"{key}: {describe(entry)}"

@@ -43,11 +43,11 @@ from .cli_options import (
     version_option,
     weights_note_once,
 )
-from .live import LiveStream, StreamOptions, StreamStats, is_stream_url
+from .live import LiveStream, StreamOptions, StreamStats
 from .loop import track_sequence
 from .results import BoxWriter, JsonlWriter, VideoWriter, draw_boxes, redetect_record
 from .session import load_backend
-from .sources import FrameSource, VideoSource, open_source
+from .sources import FrameSource, VideoSource, is_stream_url, open_source
 from .tracker import MultiTracker, export_status
 
 PROG = "ettrack-track"

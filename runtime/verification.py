@@ -17,14 +17,14 @@ cap, library versions: :func:`cache_path`), written atomically. A later load
 with the same key reads it; an unwritable cache is a one-line warning, and
 the check then runs again on the next load. A record in the manifest, written
 by ``ettrack-export --verify-backend`` at export time
-(:func:`~.export_check.record_backend_check`, the one writer of such records),
+(:func:`ettrack.export.backend_check.record_backend_check`, the one writer of such records),
 counts when it matches the same key.
 
 This module compares backends it is handed and never opens an export itself:
 the onnxruntime fp32 reference comes from its caller (:func:`~.session.load_backend`,
 which opens it only when a check really runs), and the tracking agreement of
 the export-time check, which needs the tracker, lives above the tracker in
-:mod:`.export_check`. So the tracker, which loads its backend through
+:mod:`ettrack.export.backend_check`. So the tracker, which loads its backend through
 :func:`~.session.load_backend`, and this module never import each other.
 
 The first-use check compares the crops only, no tracking: on the 2-core Xeon
@@ -175,7 +175,7 @@ def verify_backend(reference: Any, candidate: Any, backend: str, precision: str)
     :mod:`ettrack.common.parity`), the bound for fp32 and whether it held,
     the environment (:func:`environment`), the graphs' checksums and the date.
     The export-time check adds the tracking agreement
-    (:func:`~.export_check.record_backend_check`).
+    (:func:`ettrack.export.backend_check.record_backend_check`).
     """
     from .openvino_backend import compare_backends
 

@@ -174,7 +174,7 @@ def test_end_to_end_otb(otb_run: tuple[Result, Path], otb_dataset: Path) -> None
     # + _score.txt (the score per frame, nan on the init frame)
     by_name = {s.name: s for s in load_dataset(otb_dataset, "otb").sequences}
     assert sorted(p.name for p in (results / "ettrack").iterdir()) == sorted(
-        [f"{n}{x}" for n in names for x in (".txt", "_time.txt", "_score.txt")])
+        [RULE_FILE] + [f"{n}{x}" for n in names for x in (".txt", "_time.txt", "_score.txt")])
     for n in names:
         lines = result_lines(results / "ettrack" / f"{n}.txt")
         assert len(lines) == len(by_name[n].frames)

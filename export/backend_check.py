@@ -1,11 +1,12 @@
 """``ettrack-export --verify-backend``'s check: a backend's figures plus the tracker's agreement, in the manifest.
 
-Why a module of its own: the load-time check (:mod:`.verification`) runs
-under :func:`~.session.load_backend`, which the tracker opens its backend
+Why here and not beside the load-time check (``ettrack.runtime.verification``):
+that one runs under ``load_backend``, which the tracker opens its backend
 with, so it must not need the tracker; the export-time check also tracks the
 bundled clip with both backends (a report; only the crop figures decide), so
-it needs the tracker, and sits above it. The figures, the bound and the
-refusal are :mod:`.verification`'s, one implementation for both checks.
+it needs the tracker, and belongs to the exporter, which builds on the
+runtime. The figures, the bound and the refusal are the runtime's
+verification's, one implementation for both checks.
 
 This is the one writer of a ``backends`` record into an export's manifest:
 export time only (loading never writes to an export folder).
@@ -18,15 +19,14 @@ from pathlib import Path
 from typing import Any
 
 from ettrack.common.geometry import iou
-
-from . import verification
-from .boxes import read_init_file
-from .data import BUNDLED_CLIP
-from .loop import read_image_files, track_clip
-from .manifest import MANIFEST_NAME, write_manifest
-from .session import GraphPair, SessionConfig
-from .tracker import Tracker
-from .verification import BACKENDS_KEY, Notify, describe, refuse_mismatch, say
+from ettrack.runtime import verification
+from ettrack.runtime.boxes import read_init_file
+from ettrack.runtime.data import BUNDLED_CLIP
+from ettrack.runtime.loop import read_image_files, track_clip
+from ettrack.runtime.manifest import MANIFEST_NAME, write_manifest
+from ettrack.runtime.session import GraphPair, SessionConfig
+from ettrack.runtime.tracker import Tracker
+from ettrack.runtime.verification import BACKENDS_KEY, Notify, describe, refuse_mismatch, say
 
 __all__ = ["record_backend_check", "track_bundled"]
 
@@ -60,7 +60,7 @@ def record_backend_check(onnx_dir: str | Path, loaded: Any, backend: str, precis
     too, and records in ``onnx_dir``'s manifest (a failure to write is a
     warning). onnxruntime fp32, the reference, has nothing to check (None).
     ``notify`` receives the one-line messages, else stderr. Raises
-    :class:`~.verification.BackendMismatchError` when fp32 is outside the
+    :class:`~ettrack.runtime.verification.BackendMismatchError` when fp32 is outside the
     export's bound, after recording the figures.
     """
     if (backend, precision) == verification.REFERENCE:
