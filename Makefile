@@ -54,7 +54,7 @@ lint: setup
 # nothing is no pass.
 TEST_WORKERS ?= $(shell nproc 2>/dev/null || echo 2)
 TEST_BUDGET_S := 720
-XDIST = -n $(TEST_WORKERS) --dist loadscope
+XDIST = -n $(TEST_WORKERS) --dist loadscope --no-loadscope-reorder
 
 test: lint
 	@start=$$(date +%s); \

@@ -174,10 +174,13 @@ def pytest_collection_finish(session: pytest.Session) -> None:
         from ettrack.model import DEMO_WEIGHTS
 
         root = once.run_root(session.config)
-        jobs = [("demo_export", DEMO_WEIGHTS, {"demo_export", "demo_int8_export"}), ("ref_export", REF_CKPT, {"ref_export"})]
-        for name, ckpt, fixtures in jobs:
+        # the demo export is the one most tests wait for: it gets the CPU first; the reference export, needed by three
+        # files from the middle of the run on, takes what the workers leave (a test waiting on it leaves a core)
+        jobs = [("demo_export", DEMO_WEIGHTS, {"demo_export", "demo_int8_export"}, 0),
+                ("ref_export", REF_CKPT, {"ref_export"}, 10)]
+        for name, ckpt, fixtures, nice in jobs:
             if Path(ckpt).is_file() and _needed(session, fixtures):
-                once.start_background(session.config, name, [str(tool), str(ckpt), str(root / name)])
+                once.start_background(session.config, name, [str(tool), str(ckpt), str(root / name)], nice=nice)
 
 
 def _session_export(request: pytest.FixtureRequest, name: str, ckpt: Path) -> Path:
@@ -287,22 +290,27 @@ def pytest_unconfigure(config: pytest.Config) -> None:
     once.stop_background(config)  # the background traces of pytest_collection_finish, if still running
 
 
-#: The files that take longest, longest first (seconds in a whole run on a 2-core AMD EPYC Zen 3, December 2026:
-#: docs/testing.md). ``make test`` hands whole files to its xdist workers (``--dist loadscope``) in collection order,
-#: each worker taking the next as it runs dry, so the longest going first keeps one long file from running alone at
-#: the end while the other worker idles. Files not named keep their order, after these.
-LONGEST_FIRST = ("test_wheel.py", "test_cpp.py", "test_backends.py", "test_ray.py", "test_eval.py", "test_bench.py",
-                 "test_openvino.py", "test_redetect_cli.py", "test_int8.py", "test_cli_track.py", "test_absence.py",
-                 "test_nncf.py", "test_cli_live.py", "test_tracker.py", "test_redetect.py", "test_api.py")
+#: The order ``make test`` hands whole files to its xdist workers (``--dist loadscope --no-loadscope-reorder``, each
+#: worker taking the next as it runs dry). First what spends its first minute on work that needs no export (the
+#: wheel's environment, the C++ build, the training tests, the install test) while the demo weights are traced in
+#: the background; then the longest first (longest-processing-time-first, so that no long file runs alone at the end
+#: while the other worker idles), the files that need the reference export (traced at a lower priority, in the time
+#: the workers leave) from the middle on. Wall seconds per file in a whole run on a 2-core AMD EPYC Zen 3 are in
+#: docs/testing.md. Files not named keep their order, after these.
+FILE_ORDER = ("test_wheel.py", "test_cpp.py", "test_train.py", "test_ray.py", "test_install.py", "test_backends.py",
+              "test_int8.py", "test_bench.py", "test_openvino.py", "test_redetect_cli.py", "test_eval.py",
+              "test_cli_track.py", "test_nncf.py", "test_redetect.py", "test_tracker.py", "test_cli_live.py",
+              "test_api.py", "test_bad_input.py", "test_vot.py", "test_export.py", "test_isa.py", "test_live.py",
+              "test_absence.py", "test_demo.py")
 
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Mark ``slow`` every test that needs an export (before ``-m`` deselects by mark); the longest files first."""
+    """Mark ``slow`` every test that needs an export (before ``-m`` deselects by mark); files in :data:`FILE_ORDER`."""
     for item in items:
         if EXPORTING_FIXTURES.intersection(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.slow)
-    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    rank = {name: i for i, name in enumerate(FILE_ORDER)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: a file's tests keep their order
 
 

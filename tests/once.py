@@ -23,11 +23,12 @@ from pathlib import Path
 import pytest
 from filelock import FileLock
 
-#: Runs ``argv`` with its output in ``log`` and writes the exit status to ``rc_file`` (by a rename: a reader never
+#: Runs ``argv`` (at ``nice``) with its output in ``log`` and writes the exit status to ``rc_file`` (by a rename: a reader never
 #: sees half of it). The waiting workers poll for that file: the starter's Popen handle is its process's alone.
 _WRAPPER = """
 import os, subprocess, sys
-rc_file, log, argv = sys.argv[1], sys.argv[2], sys.argv[3:]
+rc_file, log, nice, argv = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4:]
+os.nice(nice)
 with open(log, "w") as out:
     rc = subprocess.call(argv, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
 with open(rc_file + ".tmp", "w") as f:
@@ -66,10 +67,11 @@ def shared(config: pytest.Config, name: str, build: Callable[[Path], None], time
     return folder
 
 
-def start_background(config: pytest.Config, name: str, argv: Sequence[str]) -> None:
+def start_background(config: pytest.Config, name: str, argv: Sequence[str], nice: int = 0) -> None:
     """Start ``argv`` in the background, once per run (the first worker to ask starts it, the others see it started).
 
-    It runs in a process group of its own, so the run's end (:func:`stop_background`) can stop what it started.
+    ``nice`` lowers its priority (work needed later yields the CPU to the tests). It runs in a process group of its
+    own, so the run's end (:func:`stop_background`) can stop what it started.
     """
     root = run_root(config)
     with FileLock(str(root / f"{name}.lock")):
@@ -77,7 +79,7 @@ def start_background(config: pytest.Config, name: str, argv: Sequence[str]) -> N
         if pid_file.exists() or (root / f"{name}.rc").exists():
             return
         proc = subprocess.Popen([sys.executable, "-c", _WRAPPER, str(root / f"{name}.rc"), str(root / f"{name}.log"),
-                                 *argv], stdin=subprocess.DEVNULL, start_new_session=True)
+                                 str(nice), *argv], stdin=subprocess.DEVNULL, start_new_session=True)
         pid_file.write_text(str(proc.pid))
 
 
