@@ -291,17 +291,22 @@ def pytest_unconfigure(config: pytest.Config) -> None:
 
 
 #: The order ``make test`` hands whole files to its xdist workers (``--dist loadscope --no-loadscope-reorder``, each
-#: worker taking the next as it runs dry). First what spends its first minute on work that needs no export (the
-#: wheel's environment, the C++ build, the training tests, the install test) while the demo weights are traced in
-#: the background; then the longest first (longest-processing-time-first, so that no long file runs alone at the end
-#: while the other worker idles), the files that need the reference export (traced at a lower priority, in the time
-#: the workers leave) from the middle on. Wall seconds per file in a whole run on a 2-core AMD EPYC Zen 3 are in
-#: docs/testing.md. Files not named keep their order, after these.
-FILE_ORDER = ("test_wheel.py", "test_cpp.py", "test_train.py", "test_ray.py", "test_install.py", "test_backends.py",
-              "test_int8.py", "test_bench.py", "test_openvino.py", "test_redetect_cli.py", "test_eval.py",
-              "test_cli_track.py", "test_nncf.py", "test_redetect.py", "test_tracker.py", "test_cli_live.py",
-              "test_api.py", "test_bad_input.py", "test_vot.py", "test_export.py", "test_isa.py", "test_live.py",
-              "test_absence.py", "test_demo.py")
+#: worker taking the next as it runs dry), from the timelines of whole runs on a 2-core AMD EPYC Zen 3 (docs/testing.md):
+#: - first the files that need no export (the C++ build, the training and install tests, the unit tests), while the
+#:   demo weights are traced in the background: nothing waits on the trace that could have run meanwhile;
+#: - then the longest first (longest-processing-time-first: no long file runs alone at the end while the other
+#:   worker idles), the Ray cluster tests (which wait on their cluster more than they compute) and the wheel (whose
+#:   own trace must not meet the demo trace at the start);
+#: - the files that need the reference export late: it is traced at a lower priority, in the time the workers leave.
+#: Files not named keep their order, between the no-export files and the rest.
+NO_EXPORT_FIRST = ("test_cpp.py", "test_train.py", "test_install.py", "test_boxes.py", "test_crop.py",
+                   "test_track_math.py", "test_metrics.py", "test_status.py", "test_sources.py", "test_datasets.py",
+                   "test_model.py", "test_architecture.py", "test_results.py", "test_live.py")
+LONGEST_NEXT = ("test_ray.py", "test_wheel.py", "test_backends.py", "test_int8.py", "test_bench.py", "test_openvino.py",
+                "test_redetect_cli.py", "test_eval.py", "test_nncf.py", "test_cli_live.py", "test_redetect.py",
+                "test_api.py", "test_bad_input.py", "test_vot.py", "test_isa.py", "test_absence.py", "test_demo.py",
+                "test_cli_track.py", "test_tracker.py", "test_export.py")
+FILE_ORDER = NO_EXPORT_FIRST + LONGEST_NEXT
 
 
 @pytest.hookimpl(tryfirst=True)
@@ -311,7 +316,8 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         if EXPORTING_FIXTURES.intersection(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.slow)
     rank = {name: i for i, name in enumerate(FILE_ORDER)}
-    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: a file's tests keep their order
+    unnamed = len(NO_EXPORT_FIRST) - 0.5  # after the no-export files, before the rest
+    items.sort(key=lambda item: rank.get(item.path.name, unnamed))  # stable: a file's tests keep their order
 
 
 
