@@ -1,9 +1,10 @@
 """Shared fixtures: paths into ../shared (tests skip cleanly without it) and the exports a run makes once.
 
-A run exports at most three times, each once per session: ``demo_export`` (the
-shipped demo weights, fp32), ``demo_int8_export`` (the same graphs plus the int8
-variant calibrated on a few frames of the bundled clip) and ``ref_export`` (the
-fixture checkpoint of ../shared). These folders are shared by every test that
+A run exports at most three times, each once per run however many xdist
+workers it has (tests/once.py): ``demo_export`` (the shipped demo weights,
+fp32), ``demo_int8_export`` (the same graphs plus the int8 variant calibrated
+on a few frames of the bundled clip) and ``ref_export`` (the fixture
+checkpoint of ../shared). These folders are shared by every test that
 asks for them, so no test may write into them: a test that writes gets its own
 cheap copy with :func:`export_copy` (graphs hard-linked, manifest copied), and a
 test that must prove nothing is written wraps the call in :func:`unchanged`.
@@ -170,17 +171,16 @@ def pytest_collection_finish(session: pytest.Session) -> None:
     tool = _export_tool()
     if tool is None:
         return
-    if _needed(session, {"demo_export", "demo_int8_export"}) or _needed(session, {"ref_export"}):
-        from ettrack.model import DEMO_WEIGHTS
+    from ettrack.model import DEMO_WEIGHTS
 
-        root = once.run_root(session.config)
-        # the demo export is the one most tests wait for: it gets the CPU first; the reference export, needed by three
-        # files from the middle of the run on, takes what the workers leave (a test waiting on it leaves a core)
-        jobs = [("demo_export", DEMO_WEIGHTS, {"demo_export", "demo_int8_export"}, 0),
-                ("ref_export", REF_CKPT, {"ref_export"}, 10)]
-        for name, ckpt, fixtures, nice in jobs:
-            if Path(ckpt).is_file() and _needed(session, fixtures):
-                once.start_background(session.config, name, [str(tool), str(ckpt), str(root / name)], nice=nice)
+    root = once.run_root(session.config)
+    # the demo export is the one most tests wait for: it gets the CPU first; the reference export, needed by three
+    # files late in the run, takes what the workers leave (a test waiting on it leaves a core)
+    jobs = [("demo_export", DEMO_WEIGHTS, {"demo_export", "demo_int8_export"}, 0),
+            ("ref_export", REF_CKPT, {"ref_export"}, 10)]
+    for name, ckpt, fixtures, nice in jobs:
+        if Path(ckpt).is_file() and _needed(session, fixtures):
+            once.start_background(session.config, name, [str(tool), str(ckpt), str(root / name)], nice=nice)
 
 
 def _session_export(request: pytest.FixtureRequest, name: str, ckpt: Path) -> Path:
