@@ -49,13 +49,13 @@ from tqdm import tqdm
 from ettrack.common.errors import EttrackError, InputError
 from ettrack.common.params import StatusParams
 from ettrack.runtime.cli_options import (
-    STATUS_OPTION_NAMES,
     backend_options,
     check_output_folders,
     mkdirs_option,
     progress_option,
     redetect_options,
     status_options,
+    status_options_given,
     status_over,
     status_params,
     verify_option,
@@ -154,12 +154,6 @@ def check_results_folder(results_dir: Path, mkdirs: bool) -> None:
     check_output_folders({"--results": results_dir}, mkdirs)
     if results_dir.exists() and not results_dir.is_dir():
         raise InputError(f"cannot write --results {results_dir}: it is a file, not a folder")
-
-
-def _status_given(ctx: click.Context) -> bool:
-    from click.core import ParameterSource
-
-    return any(ctx.get_parameter_source(n) not in (None, ParameterSource.DEFAULT) for n in STATUS_OPTION_NAMES)
 
 
 def _parse_compare(values: tuple[str, ...], style: str) -> dict[str, ResultLayout]:
@@ -274,7 +268,7 @@ def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, thre
                 failures += track_all(PeerFactory(spec), spec.kind, load.sequences, peer_layouts[spec.kind], workers,
                                       force, mode, not no_progress, runner, locally_tracked)
         scored = []
-        given = _status_given(click.get_current_context())
+        given = bool(status_options_given())
         for tname, layout in layouts.items():
             # a folder recording its rule (ours, tracked now or before) is scored with the thresholds it tracked with
             fallback = ours_status if tname == name and onnx_dir is not None else status

@@ -28,8 +28,8 @@ from .session import BACKENDS, PRECISIONS
 F = TypeVar("F", bound=Callable[..., Any])
 
 __all__ = ["STATUS_OPTION_NAMES", "backend_options", "check_output_folders", "mkdirs_option", "progress_option",
-           "redetect_options", "redetect_params", "status_options", "status_over", "status_params", "verify_option",
-           "version_option", "weights_note_once"]
+           "redetect_options", "redetect_params", "status_options", "status_options_given", "status_over",
+           "status_params", "verify_option", "version_option", "weights_note_once"]
 
 
 def version_option(prog: str) -> Callable[[F], F]:
@@ -99,15 +99,20 @@ def status_params(lost_below: float, track_above: float, status_frames: int,
         raise InputError(str(e)) from None
 
 
+def status_options_given(ctx: click.Context | None = None) -> set[str]:
+    """The :data:`STATUS_OPTION_NAMES` given on the command line (not left at their defaults)."""
+    from click.core import ParameterSource
+
+    ctx = ctx or click.get_current_context()
+    return {n for n in STATUS_OPTION_NAMES if ctx.get_parameter_source(n) not in (None, ParameterSource.DEFAULT)}
+
+
 def status_over(base: StatusParams, lost_below: float, track_above: float, status_frames: int,
                 status_quantity: str, ctx: click.Context | None = None) -> StatusParams | None:
     """``base`` (the export's recorded thresholds) with the status options given on the command line in its
     place; None when none was given. Another quantity than ``base``'s needs both its thresholds given (the
     recorded levels are in another quantity's units); a bad combination is an :class:`InputError`."""
-    from click.core import ParameterSource
-
-    ctx = ctx or click.get_current_context()
-    given = {n for n in STATUS_OPTION_NAMES if ctx.get_parameter_source(n) not in (None, ParameterSource.DEFAULT)}
+    given = status_options_given(ctx)
     if not given:
         return None
     values = {"lost_below": lost_below, "track_above": track_above, "status_frames": status_frames,
