@@ -33,6 +33,8 @@ target_include_directories(ettrack PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(ettrack PUBLIC opencv_core PRIVATE opencv_imgproc openvino::runtime nlohmann_json::nlohmann_json)
 target_compile_options(ettrack PRIVATE -Wall -Wextra)
+# The crops' fixed-point tables must round as x86 OpenCV's do on every CPU: no fused multiply-adds (aarch64's default).
+set_source_files_properties(src/crop.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 set_target_properties(ettrack PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR}.${PROJECT_VERSION_MINOR})
 
 add_executable(ettrack-track-cpp tools/ettrack_track.cpp tools/sources.cpp)

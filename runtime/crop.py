@@ -4,7 +4,9 @@ The reference (``get_subwindow_tracking``) pads the *whole* frame with the
 first frame's channel means and then slices the window out. Here only the
 part of the window that lies inside the frame is padded (``cv2.copyMakeBorder``),
 which gives byte-identical results without touching the rest of the frame
-(docs/spec.md, "Crop").
+(docs/spec.md, "Crop"). The resize is x86 OpenCV's bilinear one on every CPU
+(:mod:`ettrack.runtime.resize`), so the crops, hence the boxes, are the same on
+ARM as on x86.
 
 Pure numpy/OpenCV; no state.
 """
@@ -15,6 +17,8 @@ from typing import Sequence
 
 import cv2
 import numpy as np
+
+from .resize import resize_linear
 
 __all__ = ["channel_means", "crop_window", "pad_colour", "crop_patch", "crop_batch"]
 
@@ -84,9 +88,10 @@ def crop_patch(
     """Square window of ``side`` pixels centred on ``center`` (x, y), resized to ``out_size``.
 
     Returns a new uint8 array (out_size, out_size, C). Pixels outside the frame
-    take ``pad_value`` (truncated into uint8); the resize is
-    ``cv2.resize(patch, (out_size, out_size))`` (bilinear) and is skipped when
-    ``side == out_size``, as in the reference.
+    take ``pad_value`` (truncated into uint8); the resize is the reference's
+    ``cv2.resize(patch, (out_size, out_size))`` (bilinear, as x86 OpenCV computes
+    it, on any CPU: :func:`~ettrack.runtime.resize.resize_linear`) and is skipped
+    when ``side == out_size``, as in the reference.
     """
     if not isinstance(frame, np.ndarray) or frame.ndim != 3 or frame.dtype != np.uint8:
         raise ValueError("frame must be an HxWxC uint8 array")
@@ -121,10 +126,7 @@ def crop_patch(
 
     if sz == out_size:
         return np.array(src, copy=True, order="C")
-    out = cv2.resize(src, (out_size, out_size))
-    if out.ndim == 2:  # cv2 drops a single channel axis
-        out = out[:, :, None]
-    return out
+    return resize_linear(src, (out_size, out_size))
 
 
 def crop_batch(
