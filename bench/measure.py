@@ -21,7 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ettrack.common.cpu import RELEVANT_FLAGS, cpu_flags, cpu_model, features_summary, has_native_bf16
+from ettrack.common.cpu import cpu_model, features_summary, has_native_bf16, instruction_sets
 from ettrack.common.errors import InputError
 from ettrack.common.parity import case_figures, summarise
 from ettrack.common.util import timing_stats
@@ -227,7 +227,6 @@ def machine() -> dict[str, object]:
 
     import onnxruntime as ort
 
-    flags = cpu_flags()
     versions = {"onnxruntime": ort.__version__, "numpy": np.__version__, "opencv": cv2.__version__,
                 "python": platform.python_version()}
     try:
@@ -247,6 +246,6 @@ def machine() -> dict[str, object]:
     except ImportError:
         pass
     return {"cpu": cpu_model(), "cpu_summary": features_summary(),
-            "instruction_sets": None if flags is None else [n for f, n in RELEVANT_FLAGS.items() if f in flags],
+            "instruction_sets": instruction_sets(),
             "native_bf16": has_native_bf16(), "logical_cores": os.cpu_count(), "platform": platform.platform(),
             "versions": versions}

@@ -49,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from ettrack.common.cpu import RELEVANT_FLAGS, cpu_flags, cpu_model, has_native_bf16
+from ettrack.common.cpu import cpu_model, has_native_bf16, instruction_sets
 from ettrack.common.errors import EttrackError
 from ettrack.common.parity import FP32_BOUND
 from ettrack.common.util import ettrack_version, write_atomic
@@ -106,11 +106,9 @@ def environment(backend: str, loaded: Any) -> dict[str, Any]:
     (ettrack's own version included: it sets how the graphs are run), and for OpenVINO oneDNN's ISA cap."""
     import onnxruntime as ort
 
-    flags = cpu_flags()
     versions = {"onnxruntime": ort.__version__, "ettrack": ettrack_version()}
     env: dict[str, Any] = {"cpu": cpu_model(),
-                           "instruction_sets": None if flags is None else [n for f, n in RELEVANT_FLAGS.items()
-                                                                           if f in flags],
+                           "instruction_sets": instruction_sets(),
                            "native_bf16": has_native_bf16(), "versions": versions}
     if backend == "openvino":
         from .openvino_backend import onednn_isa_cap

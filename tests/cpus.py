@@ -1,4 +1,4 @@
-"""The two CPU kinds the suite must pass on, as the /proc/cpuinfo text ettrack reads, and a way to pretend to be one.
+"""The CPU kinds the suite must pass on (and ARM boards), as the /proc/cpuinfo text ettrack reads, and a way to pretend to be one.
 
 A branch on the CPU (bf16 refused or not, a report's instruction sets) would
 otherwise only run the answer of the CPU the suite happens to be on, so a
@@ -28,7 +28,11 @@ class CpuKind:
     native_bf16: bool
     instruction_sets: tuple[str, ...]  # what ettrack's reports list (common.cpu.RELEVANT_FLAGS, in its order)
 
+    text: str = ""  # the whole /proc/cpuinfo, where it is not the x86 layout cpuinfo() writes (ARM boards)
+
     def cpuinfo(self) -> str:
+        if self.text:
+            return self.text
         return "".join(f"processor\t: {i}\nmodel name\t: {self.model}\nflags\t\t: {self.flags}\n\n" for i in range(2))
 
 
@@ -44,6 +48,34 @@ EPYC_ZEN3 = CpuKind(
     "fpu sse sse2 ssse3 sse4_1 sse4_2 avx f16c avx2 fma bmi2 sha_ni vaes vpclmulqdq",
     False, ("AVX2",))
 CPU_KINDS = (XEON_AMX, EPYC_ZEN3)
+
+
+def _arm_cpuinfo(cores: list[tuple[str, str, str]], features: str, board: str = "") -> str:
+    """An aarch64 kernel's /proc/cpuinfo: a block per core (variant, part, revision), no model name, the board last."""
+    text = "".join(f"processor\t: {i}\nBogoMIPS\t: 108.00\nFeatures\t: {features}\nCPU implementer\t: 0x41\n"
+                   f"CPU architecture: 8\nCPU variant\t: {v}\nCPU part\t: {part}\nCPU revision\t: {r}\n\n"
+                   for i, (v, part, r) in enumerate(cores))
+    return text + (f"Revision\t: d04170\nModel\t\t: {board}\n" if board else "")
+
+
+_A76_FEATURES = "fp asimd evtstrm aes pmull sha1 sha2 crc32 atomics fphp asimdhp cpuid asimdrdm lrcpc dcpop asimddp"
+#: The ARM boards of docs/arm.md and a Neoverse server, as their kernels print /proc/cpuinfo (the layout and the
+#: Features of each core type as the boards' published dumps show them): the parser's cases, since qemu-user shows the
+#: host's x86 text and no ARM machine is here. ``native_bf16`` is x86's AMX / AVX512-BF16 path, never ARM's.
+RPI5 = CpuKind("rpi5", "4x Cortex-A76 (Raspberry Pi 5 Model B Rev 1.0)", _A76_FEATURES, False,
+               ("NEON", "FP16", "dotprod"),
+               _arm_cpuinfo([("0x4", "0xd0b", "1")] * 4, _A76_FEATURES, "Raspberry Pi 5 Model B Rev 1.0"))
+RK3588 = CpuKind("rk3588", "4x Cortex-A55 + 4x Cortex-A76", _A76_FEATURES, False, ("NEON", "FP16", "dotprod"),
+                 _arm_cpuinfo([("0x2", "0xd05", "0")] * 4 + [("0x4", "0xd0b", "0")] * 4, _A76_FEATURES))
+_ORIN_FEATURES = _A76_FEATURES + " uscat ilrcpc flagm paca pacg"
+JETSON_ORIN = CpuKind("jetson-orin", "6x Cortex-A78AE", _ORIN_FEATURES, False, ("NEON", "FP16", "dotprod"),
+                      _arm_cpuinfo([("0x1", "0xd42", "1")] * 6, _ORIN_FEATURES))
+_V1_FEATURES = ("fp asimd evtstrm aes pmull sha1 sha2 crc32 atomics fphp asimdhp cpuid asimdrdm jscvt fcma lrcpc dcpop "
+                "sha3 sm3 sm4 asimddp sha512 sve asimdfhm dit uscat ilrcpc flagm ssbs paca pacg dcpodp svei8mm svebf16 "
+                "i8mm bf16 dgh rng")
+GRAVITON3 = CpuKind("graviton3", "2x Neoverse-V1", _V1_FEATURES, False, ("NEON", "FP16", "dotprod", "i8mm", "BF16", "SVE"),
+                    _arm_cpuinfo([("0x1", "0xd40", "1")] * 2, _V1_FEATURES))
+ARM_KINDS = (RPI5, RK3588, JETSON_ORIN, GRAVITON3)
 
 
 @contextmanager

@@ -18,7 +18,7 @@ from ettrack.runtime import verification
 from ettrack.runtime.openvino_backend import BackendUnavailableError, onednn_isa_cap
 from ettrack.runtime.session import load_backend
 
-from .cpus import CPU_KINDS, XEON_AMX, CpuKind, pretend_cpu
+from .cpus import ARM_KINDS, CPU_KINDS, RK3588, XEON_AMX, CpuKind, pretend_cpu
 
 HAS_OPENVINO = importlib.util.find_spec("openvino") is not None
 needs_openvino = pytest.mark.skipif(not HAS_OPENVINO, reason="openvino not installed (pip install 'ettrack[openvino]')")
@@ -35,7 +35,55 @@ def test_flags_bf16_and_summary(kind: CpuKind, tmp_path, monkeypatch):
         assert ("AVX-512" in summary) is (kind is XEON_AMX)
 
 
-@kinds
+@pytest.mark.parametrize("kind", ARM_KINDS, ids=lambda k: k.name)
+def test_arm_cores_and_features(kind: CpuKind, tmp_path, monkeypatch):
+    """ARM: the cores by name (both kinds of a big.LITTLE board), NEON/FP16/dotprod/i8mm/BF16/SVE from Features."""
+    with pretend_cpu(kind, tmp_path, monkeypatch):
+        assert cpu.cpu_model() == kind.model
+        assert cpu.instruction_sets() == list(kind.instruction_sets)
+        assert cpu.has_native_bf16() is False
+        assert cpu.features_summary().endswith(": " + ", ".join(kind.instruction_sets))
+        assert cpu.features_summary().startswith(kind.model + ", ")
+
+
+def test_hwcap_bits_are_the_kernels(monkeypatch):
+    """The aux vector's bits as arch/arm64/include/uapi/asm/hwcap.h numbers them (HWCAP_ASIMD 1 << 1, HWCAP_ASIMDHP
+    1 << 10, HWCAP_ASIMDDP 1 << 20, HWCAP_SVE 1 << 22; HWCAP2_SVE2 1 << 1, HWCAP2_I8MM 1 << 13, HWCAP2_BF16 1 << 14),
+    read as on an aarch64 Linux with a getauxval of those words."""
+    words = {16: 1 << 1 | 1 << 10 | 1 << 20 | 1 << 0 | 1 << 21, 26: 1 << 13 | 1 << 0}
+
+    class GetAuxval:  # ctypes' function object: restype/argtypes are set on it, then it is called with the word
+        restype = argtypes = None
+
+        def __call__(self, word):
+            return words[int(word)]
+
+    monkeypatch.setattr(cpu.platform, "machine", lambda: "aarch64")
+    monkeypatch.setattr(cpu.platform, "system", lambda: "Linux")
+    monkeypatch.setattr(cpu.ctypes, "CDLL", lambda _name: type("L", (), {"getauxval": GetAuxval()})())
+    assert cpu._hwcap_features() == {"asimd", "asimdhp", "asimddp", "i8mm"}
+    words[16] |= 1 << 22
+    words[26] |= 1 << 1 | 1 << 14
+    assert cpu._hwcap_features() == {"asimd", "asimdhp", "asimddp", "i8mm", "sve", "sve2", "bf16"}
+
+
+def test_emulated_aarch64_reads_the_aux_vector_not_the_hosts_flags(tmp_path, monkeypatch):
+    """Under qemu-user /proc/cpuinfo is the x86 host's: the model says so and the flags come from HWCAP."""
+    (tmp_path / "cpuinfo").write_text(XEON_AMX.cpuinfo())
+    monkeypatch.setattr(cpu, "cpuinfo_path", lambda: tmp_path / "cpuinfo")  # the host's text, not an injection
+    monkeypatch.delenv(cpu.CPUINFO_VAR, raising=False)
+    monkeypatch.setattr(cpu.platform, "machine", lambda: "aarch64")
+    monkeypatch.setattr(cpu, "_hwcap_features", lambda: frozenset({"asimd", "asimdhp", "asimddp"}))
+    cpu._fields.cache_clear()
+    try:
+        assert cpu.cpu_model() == f"aarch64 emulated on {XEON_AMX.model}"
+        assert cpu.instruction_sets() == ["NEON", "FP16", "dotprod"]
+        assert cpu.has_native_bf16() is False
+    finally:
+        cpu._fields.cache_clear()
+
+
+@pytest.mark.parametrize("kind", (*CPU_KINDS, RK3588), ids=lambda k: k.name)
 def test_reports_name_the_cpu_they_ran_on(kind: CpuKind, tmp_path, monkeypatch):
     """The first-use record and the bench's machine record: the CPU's name, its instruction sets, native bf16."""
     from ettrack.bench.measure import machine
