@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from ettrack.common.errors import BoxError, InputError
+from ettrack.runtime import resize
 from ettrack.runtime.sources import to_bgr
 from ettrack.runtime.tracker import MultiTracker, Tracker, prepare_frame
 
@@ -50,6 +51,15 @@ def test_tracker_matches_reference(ref_export, dev_orbit, ref_tracks, color):
     assert len(boxes) == len(ref_tracks["boxes"]) == 50
     ious = [iou(a, b) for a, b in zip(boxes, ref_tracks["boxes"], strict=True)]
     assert min(ious) >= REF_TRACK_IOU_MIN, (int(np.argmin(ious)), min(ious))
+
+
+@pytest.mark.skipif(not resize.OPENCV_IS_REFERENCE, reason="cv2.resize is the reference only on x86-64")
+def test_the_resize_port_tracks_as_opencv(demo_export, bundled_clip, monkeypatch):
+    """The crops ettrack computes off x86 (the port) give x86's boxes, to the bit, over a whole clip."""
+    frames, box = clip_frames(bundled_clip), first_box(bundled_clip)
+    boxes = run(Tracker.from_export(demo_export), frames, box)
+    monkeypatch.setattr(resize, "OPENCV_IS_REFERENCE", False)
+    assert run(Tracker.from_export(demo_export), frames, box) == boxes
 
 
 def test_scores_are_probabilities(demo_export, bundled_clip):
