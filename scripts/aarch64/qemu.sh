@@ -13,22 +13,28 @@ BACKPORTS_LIST=/etc/apt/sources.list.d/ettrack-bookworm-backports.list
 
 die() { echo "scripts/aarch64/qemu.sh: $*" >&2; exit 1; }
 
-# The version of the qemu-aarch64-static at $1, as MAJOR.MINOR.PATCH, or nothing.
+# The version of the qemu-aarch64-static at $1 (MAJOR.MINOR.PATCH, or nothing) into QEMU_VERSION; at most 20 s,
+# written to a file, not a pipe, so a hung binary's children cannot keep the script waiting.
+QEMU_VERSION=
 qemu_version() {
-    timeout 20 "$1" --version 2>/dev/null | sed -n 's/.*version \([0-9][0-9.]*\).*/\1/p' | head -n1
+    local tmp
+    tmp=$(mktemp) || die "mktemp failed"
+    timeout -k 2 20 "$1" --version >"$tmp" 2>/dev/null </dev/null
+    QEMU_VERSION=$(sed -n 's/^qemu-aarch64 version \([0-9][0-9.]*\).*/\1/p' "$tmp" | head -n1)
+    rm -f "$tmp"
 }
 
 good() {
-    local bin=$1 v
-    [ -x "$bin" ] || return 1
-    v=$(qemu_version "$bin")
-    [ -n "$v" ] && [ "${v%%.*}" -ge "$MIN_MAJOR" ]
+    QEMU_VERSION=
+    [ -x "$1" ] || return 1
+    qemu_version "$1"
+    [ -n "$QEMU_VERSION" ] && [ "${QEMU_VERSION%%.*}" -ge "$MIN_MAJOR" ]
 }
 
 QEMU=${ETTRACK_QEMU:-}
 if [ -n "$QEMU" ]; then
     # an explicit emulator is checked, never replaced by an install
-    good "$QEMU" || die "ETTRACK_QEMU=$QEMU is not an executable qemu-aarch64-static >= $MIN_MAJOR (version: '$(qemu_version "$QEMU")')"
+    good "$QEMU" || die "ETTRACK_QEMU=$QEMU is not an executable qemu-aarch64-static >= $MIN_MAJOR (version: '${QEMU_VERSION:-none}')"
     echo "$QEMU"; exit 0
 fi
 
@@ -37,7 +43,7 @@ if [ -n "$QEMU" ] && good "$QEMU"; then
     echo "$QEMU"; exit 0
 fi
 
-[ "$(id -u)" -eq 0 ] || die "qemu-aarch64-static >= $MIN_MAJOR is missing (found: '${QEMU:-none}' $( [ -n "$QEMU" ] && qemu_version "$QEMU")) and installing it needs root: apt-get install -t bookworm-backports qemu-user-static"
+[ "$(id -u)" -eq 0 ] || die "qemu-aarch64-static >= $MIN_MAJOR is missing (found: '${QEMU:-none}' ${QEMU_VERSION:+version $QEMU_VERSION}) and installing it needs root: apt-get install -t bookworm-backports qemu-user-static"
 command -v apt-get >/dev/null || die "qemu-aarch64-static >= $MIN_MAJOR is missing and this is not a Debian system (no apt-get): install qemu-user-static >= $MIN_MAJOR and set ETTRACK_QEMU"
 . /etc/os-release 2>/dev/null || true
 [ "${VERSION_CODENAME:-}" = bookworm ] || die "qemu-aarch64-static >= $MIN_MAJOR is missing; the install here is for Debian bookworm (this is '${VERSION_CODENAME:-unknown}'): install qemu-user-static >= $MIN_MAJOR yourself and set ETTRACK_QEMU"
@@ -52,5 +58,5 @@ apt-get install -y -qq --no-install-recommends -t bookworm-backports qemu-user-s
     || die "apt-get install -t bookworm-backports qemu-user-static failed"
 QEMU=$(command -v qemu-aarch64-static || true)
 [ -n "$QEMU" ] || die "qemu-user-static installed but qemu-aarch64-static is not on PATH"
-good "$QEMU" || die "installed $QEMU is version '$(qemu_version "$QEMU")', < $MIN_MAJOR"
+good "$QEMU" || die "installed $QEMU is version '${QEMU_VERSION:-none}', < $MIN_MAJOR"
 echo "$QEMU"
