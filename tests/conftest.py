@@ -30,6 +30,13 @@ from . import once
 # No test run sends telemetry, whatever it imports first (ettrack.common sets the same for users).
 os.environ.setdefault("ORT_DISABLE_TELEMETRY", "1")
 os.environ.setdefault("OPENVINO_TELEMETRY_OPTOUT", "1")
+# PyTorch's OpenMP threads sleep when they run out of work instead of spinning (set before torch is imported; the
+# console scripts the tests start inherit it). ``make test`` runs one worker per core, so a 2-thread PyTorch run
+# always shares its cores with the other worker: a spinning thread burns a core the other worker needs while it
+# waits for a thread that cannot run. Measured on the 2-core AMD EPYC (busy machine): ettrack-bench --quick with
+# its PyTorch rows 122 s of CPU spinning, 44 s passive (the 2-thread PyTorch search 4372 ms -> 133 ms); the
+# results are the same (a wait policy changes no arithmetic).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 REPO = Path(__file__).resolve().parents[1]
 # ETTRACK_SHARED=/nonexistent runs the suite as a fresh clone without ../shared would (counting its skips).
