@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 DEMO := demo_out
 SHARED ?= ../shared
 
-.PHONY: setup demo lint test test-fast clean train-demo eval-demo bench
+.PHONY: setup demo lint test test-fast clean train-demo eval-demo bench test-aarch64 cpp-aarch64
 
 setup: $(STAMP)
 
@@ -55,10 +55,12 @@ lint: setup
 TEST_WORKERS ?= $(shell nproc 2>/dev/null || echo 2)
 TEST_BUDGET_S := 720
 XDIST = -n $(TEST_WORKERS) --dist loadscope --no-loadscope-reorder
+# tests/aarch64 runs under the emulator, in `make test-aarch64` of its own (it has its own time budget: docs/arm.md).
+NO_ARM = --ignore=tests/aarch64
 
 test: lint
 	@start=$$(date +%s); \
-	$(PY) -m pytest -q $(XDIST) --durations=15 $(PYTEST_ARGS); rc=$$?; \
+	$(PY) -m pytest -q $(XDIST) $(NO_ARM) --durations=15 $(PYTEST_ARGS); rc=$$?; \
 	took=$$(( $$(date +%s) - start )); \
 	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests (exit 5): nothing was checked" >&2; fi; \
 	if [ $$took -le $(TEST_BUDGET_S) ]; then verdict="within"; else verdict="OVER"; fi; \
@@ -127,7 +129,7 @@ bench: setup
 # The edit loop (under 3 min): no exports, no wheel builds, no clusters (the tests marked slow, and every test
 # that uses an export fixture: tests/conftest.py marks those).
 test-fast: setup
-	@$(PY) -m pytest -q $(XDIST) -m "not slow" --durations=10 $(PYTEST_ARGS); rc=$$?; \
+	@$(PY) -m pytest -q $(XDIST) $(NO_ARM) -m "not slow" --durations=10 $(PYTEST_ARGS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "make test-fast: pytest collected no tests (exit 5): nothing was checked" >&2; fi; \
 	exit $$rc
 
@@ -144,3 +146,14 @@ cpp: setup
 	cmake -S cpp -B $(CPP_BUILD) -DCMAKE_BUILD_TYPE=Release \
 		-DOpenVINO_DIR="$$($(PY) -c 'import openvino, os; print(os.path.join(os.path.dirname(openvino.__file__), "cmake"))')"
 	cmake --build $(CPP_BUILD) -j2
+
+# ARM (docs/arm.md): the same boxes on aarch64 as on x86, checked under qemu-user on this x86 machine. `cpp-aarch64`
+# cross-builds the C++ tool (Debian's aarch64 g++, arm64 OpenCV/nlohmann-json unpacked into .aarch64/cpp/sysroot, the
+# OpenVINO aarch64 wheel's CMake package); `test-aarch64` builds the emulated Python in .aarch64/python (Debian's arm64
+# Python 3.11 and the aarch64 wheels pip resolves for the project's dependency lines; both kept between runs) and runs
+# tests/aarch64: crops, fp32/int8 network parity, boxes against x86, OpenVINO on ARM, the C++ tool's boxes.
+test-aarch64: setup
+	bash scripts/aarch64/test.sh
+
+cpp-aarch64: setup
+	bash scripts/aarch64/cpp.sh
