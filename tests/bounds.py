@@ -18,7 +18,7 @@ import numpy as np
 
 from ettrack.common.parity import FP32_BOUND
 
-__all__ = ["BF16_MAX_ABS", "DECIMALS_6_ABS", "DECIMALS_8_ABS", "DEMO_LAST_IOU", "DEMO_MEAN_IOU", "DEMO_MIN_IOU",
+__all__ = ["AARCH64_BOX_PX", "INT8_AARCH64_BOUND", "BF16_MAX_ABS", "DECIMALS_6_ABS", "DECIMALS_8_ABS", "DEMO_LAST_IOU", "DEMO_MEAN_IOU", "DEMO_MIN_IOU",
            "DEMO_PEAK_IOU_MIN", "DEMO_SIZE_BIAS_LOG_MAX", "DEMO_SIZE_SLOPE_MIN", "DEMO_SUCCESS50_MIN",
            "F32_FEW_ULPS", "F64_CHAIN", "F64_COMPLEMENT", "F64_EPS", "F64_FEW_ULPS", "F64_LIBM", "F64_SUM_REL",
            "FP16_FILE_RATIO_MAX", "FP16_WEIGHTS_REL", "FP32_BOUND", "FP32_IOU_MIN", "FPS_REL", "HAND_DECIMALS_REL",
@@ -243,3 +243,28 @@ DEMO_MEAN_IOU, DEMO_MIN_IOU, DEMO_LAST_IOU = 0.7, 0.5, 0.8
 #: success@0.5 and <= 0.02 on the mean IoU per pair); the floors sit 0.12-0.18 below the measured values (>= 5 pairs'
 #: flips) and |bias| 0.15 is 2x the measured 0.068.
 DEMO_SIZE_SLOPE_MIN, DEMO_SIZE_BIAS_LOG_MAX, DEMO_PEAK_IOU_MIN, DEMO_SUCCESS50_MIN = 0.4, 0.15, 0.6, 0.8
+
+# ----------------------------------------------------------------------------- aarch64 (emulated) against x86
+
+#: onnxruntime's int8 variant on aarch64 against the same graph on x86, same crops and template features, in the
+#: network's units (cls logits, reg / stride): tests/aarch64. The integer parts are exact on both (uint8 x int8 ->
+#: int32 sums, then the same float scales); what differs is where an activation is quantized. The float layers
+#: before each QuantizeLinear differ by fp32 rounding, |dx| ~ 1e-5 (ARM vs x86 fp32, measured below FP32_BOUND),
+#: and an element whose x / s lies within |dx| / s of a rounding boundary rounds to the neighbouring step: with the
+#: demo int8 graph's activation scales s >= 3.8e-3 (per tensor, 20 weight MatMuls + 10 activation x activation
+#: ones), a fraction p <= 2 * 1e-5 / 3.8e-3 ~ 5e-3 of the elements move by one step s each (s * max|W| <= 3.2e-3
+#: per output in that layer's O(1) units, the largest over the graph's weights). Against the quantization error
+#: the int8 variant already has (every element off by up to s / 2, uniform: rms s / sqrt(12)), those moves are a
+#: random walk sqrt(12 p) ~ 0.25 as large, whatever the layer. The int8 error at the heads is bounded by
+#: INT8_RELATIVE_BOUND (tests/test_int8.py: 0.1) of the outputs' scale, ~7 network units (cls up to 6.8, reg / 16
+#: up to ~6.3): 0.25 * 0.7 ~ 0.18, plus fp32's 1e-4. 0.2. A kernel that saturates (x86 AVX2's u8 x s8 pair sums,
+#: which ARM's dot products do not) or a scale read wrong gives differences of the int8 error's own size, ~0.7.
+INT8_AARCH64_BOUND = 0.2
+
+#: The fp32 tracker on aarch64 against x86 over vot_bag's first frames (init + 2 updates), frame px. ARM's network
+#: agrees with x86's to ~1e-5 network units (measured, FP32_BOUND's order 10x below), so reg to 1e-5 * 16 = 1.6e-4
+#: search px, times vot_bag's ~2.2 frame px per search px (s_z ~ 278 for its 146 x 132 box, 127 / s_z search px per
+#: frame px): ~3.5e-4 px per update, and the smoothed size moves less (lr < 1); 2 updates add to <= 7e-4. The crops
+#: must be byte-identical for this (a crop off by one grey level moves the net by ~1e-2, the box by ~0.5 px) and the
+#: peak must not flip (a margin of 1e-5 between the two best cells is not met on real frames). 1e-3 px: issue 24.
+AARCH64_BOX_PX = 1e-3

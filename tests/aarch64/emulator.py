@@ -7,7 +7,8 @@ or hangs must end the test with one clear sentence, never a traceback from
 deep inside subprocess nor a run that never ends. The folder is what
 scripts/aarch64/python_env.sh builds (``root/``, ``site/``, ``project/``);
 the emulator is ``ETTRACK_QEMU`` or ``qemu-aarch64-static`` on PATH
-(scripts/aarch64/qemu.sh installs it).
+(scripts/aarch64/qemu.sh installs it), emulating :data:`DEFAULT_CPU` unless
+``ETTRACK_QEMU_CPU`` names another.
 """
 
 from __future__ import annotations
@@ -27,6 +28,13 @@ QEMU_VAR = "ETTRACK_QEMU"
 #: The folder python_env.sh built, instead of .aarch64/python of the checkout.
 PYTHON_VAR = "ETTRACK_AARCH64_PYTHON"
 QEMU_NAME = "qemu-aarch64-static"
+#: The CPU qemu emulates, instead of :data:`DEFAULT_CPU`.
+CPU_VAR = "ETTRACK_QEMU_CPU"
+#: Neoverse N1 (ARMv8.2 + dotprod, no SVE): AWS Graviton2, Ampere Altra, the Cortex-A76 of a Raspberry Pi 5, so
+#: the kernels onnxruntime and OpenVINO pick are the ones most ARM machines run. qemu's default ("max", every
+#: extension) makes them pick SVE code, which qemu emulates slowly: OpenVINO's fp32 template graph took 17.5 s under
+#: "max" against 3.7 s under neoverse-n1, onnxruntime's search graph 58 s against 38 s (the same loaded 2-core EPYC).
+DEFAULT_CPU = "neoverse-n1"
 BUILD_HINT = "bash scripts/aarch64/qemu.sh && bash scripts/aarch64/python_env.sh"
 #: How long the smoke run (start the interpreter, print its machine) may take: it takes ~1 s on a quiet 2-core
 #: AMD EPYC; 60 s covers a machine loaded 10x over and still ends a hung emulator within a minute.
@@ -56,7 +64,8 @@ class Emulator:
         """The emulated process's environment: its own site folders only, no telemetry, no user site."""
         env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "QEMU_", "LD_"))}
         env.update(PYTHONPATH=f"{self.folder / 'project'}:{self.folder / 'site'}", PYTHONNOUSERSITE="1",
-                   PYTHONDONTWRITEBYTECODE="1", ORT_DISABLE_TELEMETRY="1", OPENVINO_TELEMETRY_OPTOUT="1")
+                   PYTHONDONTWRITEBYTECODE="1", ORT_DISABLE_TELEMETRY="1", OPENVINO_TELEMETRY_OPTOUT="1",
+                   QEMU_CPU=os.environ.get(CPU_VAR) or DEFAULT_CPU)
         return env
 
     def run(self, args: Sequence[str], timeout_s: float, cwd: Path | None = None) -> subprocess.CompletedProcess:
