@@ -68,6 +68,7 @@ from ettrack.runtime.tracker import manifest_status
 
 from .datasets import FORMATS, load_dataset
 from .evaluate import EttrackFactory, PeerFactory, ResultLayout, claim_rule, run_sequences
+from .longterm import VOT_EXPERIMENT, VOT_RESULTS_DIR, LongtermSequence, longterm_trajectory, write_vot_longterm
 from .metrics import default_mode, evaluate_sequence, lost_vs_absent
 from .peers import parse_peer
 from .reacquire import ReacquireCounts, reacquire_counts
@@ -94,12 +95,15 @@ def score_tracker(name: str, layout: ResultLayout, sequences, mode: str,
     pooled: the statuses the tracker stored (re-detection, another status
     quantity: they steered the tracking) where there are, else derived from
     the stored scores (``status``: thresholds, default ``StatusParams()``;
-    only a ``"score"`` quantity can be derived from them).
+    only a ``"score"`` quantity can be derived from them). Where the scores
+    are stored too, the sequence is also scored by the long-term measures
+    (:mod:`.longterm`: the scores as confidences, ``lost`` as no prediction).
     """
     status = status or StatusParams()
     scores, missing, failures = [], [], []
     lost, no_labels, no_scores = {}, 0, 0
     reacquire: ReacquireCounts | None = None
+    longterm: list[LongtermSequence] = []
     frames = seconds = 0.0
     for seq in sequences:
         try:
@@ -124,10 +128,11 @@ def score_tracker(name: str, layout: ResultLayout, sequences, mode: str,
             continue
         stored = layout.read_statuses(seq.name)
         statuses, reacquired = stored if stored is not None and len(stored[0]) == len(pred) else (None, None)
-        if statuses is None and status.quantity == "score":
-            track_scores = layout.read_scores(seq.name)
-            if track_scores is not None and len(track_scores) == len(pred):
-                statuses = status_sequence(track_scores, status)
+        track_scores = layout.read_scores(seq.name)
+        if track_scores is not None and len(track_scores) != len(pred):
+            track_scores = None
+        if statuses is None and status.quantity == "score" and track_scores is not None:
+            statuses = status_sequence(track_scores, status)
         if statuses is None:
             no_scores += 1
             continue
@@ -136,8 +141,13 @@ def score_tracker(name: str, layout: ResultLayout, sequences, mode: str,
         if wh is not None:
             counts = reacquire_counts(pred, seq_scores.ious, seq.ground_truth, ~visible, statuses, reacquired, wh)
             reacquire = counts if reacquire is None else reacquire + counts
+            if track_scores is not None:  # the long-term scores read a confidence every frame
+                regions, conf = longterm_trajectory(pred, track_scores, statuses)
+                longterm.append(LongtermSequence(seq.name, regions, conf, np.asarray(seq.ground_truth, float),
+                                                 ~visible, wh))
     fps = frames / seconds if seconds > 0 else None
-    return TrackerScores(name, scores, fps, missing, lost, status, no_labels, no_scores, reacquire), failures
+    return TrackerScores(name, scores, fps, missing, lost, status, no_labels, no_scores, reacquire,
+                         longterm), failures
 
 
 def scoring_status(layout: ResultLayout, status: StatusParams) -> StatusParams:
@@ -188,6 +198,10 @@ def _parse_compare(values: tuple[str, ...], style: str) -> dict[str, ResultLayou
               help="Track on a Ray cluster, one task per sequence taking --threads CPUs: HOST:PORT of a head, "
                    "'auto' (the cluster this machine belongs to), 'local', or no value: Ray's default (RAY_ADDRESS, "
                    "else the cluster started here, else a local Ray for this run). Needs pip install 'ettrack[ray]'.")
+@click.option("--vot-results", is_flag=True,
+              help="Also write each scored tracker's long-term trajectories (its score as the confidence every "
+                   "frame, no prediction where lost) in the vot-toolkit's layout, RESULTS/vot_results/<tracker>/"
+                   "longterm/<seq>/<seq>_001.txt + _001_confidence.value: a workspace's results/ folder.")
 @mkdirs_option
 @progress_option
 @status_options
@@ -195,7 +209,7 @@ def _parse_compare(values: tuple[str, ...], style: str) -> dict[str, ResultLayou
 @verify_option
 @version_option("ettrack-eval")
 def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, threads, backend, precision, force,
-         results_only, compare, peers, ray_address, mkdirs, no_progress, lost_below, track_above, status_frames,
+         results_only, compare, peers, ray_address, vot_results, mkdirs, no_progress, lost_below, track_above, status_frames,
          status_quantity, redetect, redetect_budget, no_verify) -> None:
     """Run ettrack over a benchmark dataset and report success/precision (or AO/SR) with plots."""
     fmt = fmt.lower()
@@ -221,6 +235,8 @@ def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, thre
             raise InputError("each --peer kind may be given once")
         if any(p.kind == name for p in peer_specs):
             raise InputError(f"--name {name!r} is also a peer's name; choose another")
+        if vot_results and name == VOT_RESULTS_DIR:
+            raise InputError(f"--name {name!r} is the folder --vot-results writes; choose another")
         if not results_only and onnx_dir is None and not peer_specs:
             raise InputError("give --onnx OUTDIR (or --peer, or --results-only to evaluate existing results)")
         names = [s.strip() for s in sequences.split(",") if s.strip()] if sequences else None
@@ -290,6 +306,8 @@ def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, thre
                     click.echo(line, err=True)
             cluster = merge_cluster_record(earlier_cluster, current, retracked=locally_tracked)
         write_report(results_dir, dataset_dir.name, scored, failures, tags, cluster=cluster)
+        if vot_results:
+            write_vot_results(results_dir, scored)
     except EttrackError as e:
         click.echo(f"ettrack-eval: error: {e}", err=True)
         sys.exit(e.exit_code)
@@ -298,6 +316,22 @@ def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, thre
     if failures:
         click.echo(f"ettrack-eval: {len(failures)} sequence(s) failed: {', '.join(n for n, _ in failures)}", err=True)
         sys.exit(EXIT_PARTIAL)
+
+
+def write_vot_results(results_dir: Path, scored: list[TrackerScores]) -> None:
+    """``--vot-results``: each tracker's long-term trajectories, as scored, in the toolkit's layout (a workspace's
+    ``results/``: ``<tracker>/longterm/<seq>/``); a folder that cannot be written is an :class:`InputError`."""
+    root = results_dir / VOT_RESULTS_DIR
+    written = 0
+    for ts in scored:
+        for seq in ts.longterm:
+            try:
+                write_vot_longterm(root / ts.name / VOT_EXPERIMENT, seq.name, seq.pred, seq.confidence)
+            except OSError as e:
+                raise InputError(f"cannot write --vot-results into {root}: {e.strerror or e}") from None
+            written += 1
+    note = "" if written else " (none: no sequence with absence labels and stored scores)"
+    click.echo(f"ettrack-eval: {written} long-term trajectory(ies) in {root}{note}", err=True)
 
 
 def track_all(factory, tracker_name: str, sequences, layout: ResultLayout, workers: int, force: bool, mode: str,

@@ -4,7 +4,9 @@ Where the dataset marks frames where the target is absent and the results
 carry per-frame scores, the report also says how well the ``lost`` status
 predicts absence (precision and recall of ``lost``, frames pooled over the
 sequences; :func:`~.metrics.lost_vs_absent`) and how the target is
-re-acquired after each absence (:mod:`.reacquire`, pooled over the sequences).
+re-acquired after each absence (:mod:`.reacquire`, pooled over the sequences),
+and the long-term scores as the vot-toolkit computes them (:mod:`.longterm`:
+VOT-LT tracking precision/recall/F, VOTS absence-detection quality).
 
 Plots need matplotlib (``pip install 'ettrack[plot]'``); without it the tables
 are still written and the report says the plots were skipped.
@@ -22,6 +24,7 @@ import numpy as np
 from ettrack.common.params import StatusParams
 from ettrack.common.util import atomic_path, write_atomic
 
+from .longterm import VOT_TOOLKIT_VERSION, LongtermSequence, precision_recall, quality_auxiliary
 from .metrics import (
     NORM_PRECISION_THRESHOLDS,
     PRECISION_THRESHOLDS,
@@ -47,6 +50,7 @@ class TrackerScores:
     lost_no_labels: int = 0  # evaluated sequences without absence labels
     lost_no_scores: int = 0  # ... with labels but no usable score file (another tool's results)
     reacquire: ReacquireCounts | None = None  # pooled over the sequences counted in ``lost``
+    longterm: list[LongtermSequence] = field(default_factory=list)  # those of them with scores (confidences)
 
     @property
     def lost_pooled(self) -> LostCounts:
@@ -72,7 +76,57 @@ class TrackerScores:
             out["lost_vs_absent"] = lost
         if self.reacquire is not None:
             out["reacquire"] = reacquire_summary(self.reacquire)
+        if self.longterm:
+            out["longterm"] = longterm_summary(self.longterm, self.reacquire)
         return out
+
+
+def longterm_summary(seqs: list[LongtermSequence], reacquire: ReacquireCounts | None) -> dict:
+    """The long-term scores of ``seqs`` as plain JSON: VOT-LT precision/recall/F (with the curves), VOTS's
+    quality measures, and the frames to re-acquire (:func:`reacquire_summary`'s, pooled over the same labels)."""
+    lt = {k: _plain(v) for k, v in precision_recall(seqs).items()}
+    out = {"toolkit": f"vot-toolkit {VOT_TOOLKIT_VERSION}", "vot_lt": lt, "vots": quality_auxiliary(seqs)}
+    if reacquire is not None:
+        r = reacquire_summary(reacquire)
+        out["frames_to_reacquire"] = {k: r[k] for k in ("median_frames", "stretches", "never", "frames")}
+    return out
+
+
+def longterm_lines(summaries: dict[str, dict]) -> list[str]:
+    """The Markdown section on the long-term scores (empty when no tracker has them)."""
+    rows = {n: s["longterm"] for n, s in summaries.items() if "longterm" in s}
+    if not rows:
+        return []
+    lines = ["\n## Long-term scores\n",
+             f"As vot-toolkit {VOT_TOOLKIT_VERSION}'s analyses compute them (docs/eval.md, \"Long-term results and "
+             "scores\"): each frame's score is its confidence, a `lost` frame reports no prediction. VOT-LT tracking "
+             "precision, recall and F at the confidence threshold of the best F (curves averaged over the sequences); "
+             "VOTS absence-detection quality (frames reported absent / absent frames, over the sequences with more "
+             "than 10 absent frames); median frames to re-acquire (never: not re-acquired).", "",
+             "| tracker | F-score | precision | recall | threshold | absence quality (sequences) | "
+             "re-acquire (median frames, never) | sequences |", "|---|---|---|---|---|---|---|---|"]
+    for name, lt in rows.items():
+        v, q = lt["vot_lt"], lt["vots"]
+        adq = "n/a" if q["absence_quality"] is None else f"{q['absence_quality']:.3f}"
+        ra = lt.get("frames_to_reacquire")
+        med = "n/a" if ra is None or ra["median_frames"] is None else f"{ra['median_frames']:g}"
+        never = "" if ra is None else f" ({ra['never']})"
+        lines.append(f"| {name} | {_num3(v['f_score'])} | {_num3(v['precision'])} | {_num3(v['recall'])} | "
+                     f"{_num3(v['threshold'])} | {adq} ({q['adq_sequences']}) | {med}{never} | {v['sequences']} |")
+    return lines
+
+
+def _plain(v):
+    """A number or list of numbers as plain JSON: NaN as None, +-inf as ``"inf"`` / ``"-inf"``."""
+    if isinstance(v, list):
+        return [_plain(x) for x in v]
+    if isinstance(v, float) and not math.isfinite(v):
+        return None if math.isnan(v) else ("inf" if v > 0 else "-inf")
+    return v
+
+
+def _num3(v: float | str | None) -> str:
+    return "n/a" if v is None else (v if isinstance(v, str) else f"{v:.3f}")
 
 
 def reacquire_summary(c: ReacquireCounts) -> dict:
@@ -202,6 +256,7 @@ def write_report(out_dir: Path, dataset: str, trackers: list[TrackerScores], fai
             lines.append(f"| {r['attribute']} | {r['sequences']} | " + " | ".join(_fmt(r[t.name]) for t in trackers) + " |")
     lines += lost_lines(trackers)
     lines += reacquire_lines(trackers)
+    lines += longterm_lines(summaries)
 
     per_seq = {t.name: [_with_lost(s.summary(), t.lost.get(s.name)) for s in t.scores] for t in trackers}
     figure = "AO" if mode == "got10k" else "AUC"  # the column holds the mode's headline figure
