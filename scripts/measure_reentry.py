@@ -5,7 +5,9 @@ across one side and comes back across the opposite one, a look-alike in the
 frame; ``ettrack.train.synthetic.write_reentry_clips``), tracks each with the
 export's tracker as it is and with ``redetect=RedetectParams(BUDGET)``, and
 prints the one-pass AUC (pysot, absent frames as LaSOT scores them), the
-``ettrack.eval.reacquire`` figures, and the update FPS on frames tracked
+``ettrack.eval.reacquire`` figures, the long-term scores as ``ettrack-eval``
+reports them (``ettrack.eval.longterm``: VOT-LT F-score, precision, recall;
+VOTS absence-detection quality), and the update FPS on frames tracked
 normally and on frames spent searching (lost). docs/redetect.md has the
 figures.
 """
@@ -26,6 +28,7 @@ from ettrack.common.params import RedetectParams, StatusParams
 from ettrack.common.util import write_atomic
 from ettrack.eval import reacquire as rq
 from ettrack.eval.datasets import load_dataset
+from ettrack.eval.longterm import LongtermSequence, longterm_trajectory, precision_recall, quality_auxiliary
 from ettrack.eval.metrics import evaluate_sequence
 from ettrack.runtime.loop import read_image_files
 from ettrack.runtime.sources import read_capture
@@ -37,7 +40,7 @@ from ettrack.train.synthetic import write_reentry_clips
 def run(tracker: Tracker, seq) -> dict:
     frames = list(read_image_files(seq.frames))
     tracker.init(frames[0], seq.init_box)
-    boxes, statuses, reacq, secs, searching = [list(seq.init_box)], ["tracking"], [False], [], []
+    boxes, statuses, reacq, secs, searching, scores = [list(seq.init_box)], ["tracking"], [False], [], [], [np.nan]
     for f in frames[1:]:
         was_lost = statuses[-1] == LOST  # this update searches beyond the window (with redetect)
         t0 = time.perf_counter()
@@ -47,11 +50,14 @@ def run(tracker: Tracker, seq) -> dict:
         boxes.append(list(r.box))
         statuses.append(r.status)
         reacq.append(r.reacquired)
+        scores.append(r.score)
     h, w = frames[0].shape[:2]
     gt = np.asarray(seq.ground_truth, float)
     ious = np.nan_to_num(iou(np.asarray(boxes), gt))
     absent = ~seq.visible
-    return {"auc": evaluate_sequence(np.asarray(boxes), gt, "pysot", visible=seq.visible).auc,
+    regions, conf = longterm_trajectory(np.asarray(boxes), np.asarray(scores), statuses)
+    return {"longterm": LongtermSequence(seq.name, regions, conf, gt, absent, (w, h)),
+            "auc": evaluate_sequence(np.asarray(boxes), gt, "pysot", visible=seq.visible).auc,
             "counts": rq.reacquire_counts(np.asarray(boxes), ious, gt, absent, statuses, np.asarray(reacq), (w, h)),
             "record": {"boxes": boxes, "statuses": statuses, "reacquired": reacq},
             "secs": np.asarray(secs), "searching": np.asarray(searching)}
@@ -166,7 +172,8 @@ def main() -> None:
         search = np.concatenate([r["searching"] for r in res])
         fps = (1 / np.median(secs[~search]) if (~search).any() else np.nan,
                1 / np.median(secs[search]) if search.any() else np.nan)
-        rows[name] = (float(np.mean([r["auc"] for r in res])), total, fps)
+        lt = [r["longterm"] for r in res]
+        rows[name] = (float(np.mean([r["auc"] for r in res])), total, fps, precision_recall(lt), quality_auxiliary(lt))
         records[name] = {s.name: r["record"] for s, r in zip(seqs, res, strict=True)}
         write_atomic(args.out / "runs.json", json.dumps(records))  # what was tracked, kept as it comes
         print(row(name, *rows[name]), flush=True)  # each row as soon as it is measured
@@ -175,15 +182,18 @@ def main() -> None:
           f"CPU {platform.processor() or platform.machine()}, {os.cpu_count()} cores, load {load:.1f}, "
           f"{args.threads} thread(s)")
     print("\n| tracker | AUC | median frames to re-acquire (never) | re-acquisitions (false) | losses | "
-          "lost on absent frames | FPS tracking / lost (median) |\n|---|---|---|---|---|---|---|")
-    for name, (auc, c, fps) in rows.items():
-        print(row(name, auc, c, fps))
+          "lost on absent frames | FPS tracking / lost (median) | VOT-LT F (Pr, Re) | absence quality |"
+          "\n|---|---|---|---|---|---|---|---|---|")
+    for name, values in rows.items():
+        print(row(name, *values))
 
 
-def row(name: str, auc: float, c: rq.ReacquireCounts, fps: tuple[float, float]) -> str:
+def row(name: str, auc: float, c: rq.ReacquireCounts, fps: tuple[float, float], lt: dict, q: dict) -> str:
+    adq = "n/a" if q["absence_quality"] is None else f"{q['absence_quality']:.3f}"
     return (f"| {name} | {auc:.3f} | {c.median_frames:g} ({c.never} of {len(c.reacquire_frames)}) | "
             f"{c.reacquisitions} ({c.false_reacquisitions}) | {c.losses} | {c.lost_share:.2f} | "
-            f"{fps[0]:.0f} / {fps[1]:.0f} |")
+            f"{fps[0]:.0f} / {fps[1]:.0f} | {lt['f_score']:.3f} ({lt['precision']:.3f}, {lt['recall']:.3f}) | "
+            f"{adq} |")
 
 
 if __name__ == "__main__":
