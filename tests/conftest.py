@@ -4,7 +4,8 @@ A run exports at most three times, each once per run however many xdist
 workers it has (tests/once.py): ``demo_export`` (the shipped demo weights,
 fp32), ``demo_int8_export`` (the same graphs plus the int8 variant calibrated
 on a few frames of the bundled clip) and ``ref_export`` (the fixture
-checkpoint of ../shared). These folders are shared by every test that
+checkpoint of ../shared; in a run with the wheel test, exported by the
+installed wheel's ``ettrack-export``: tests/wheel_env.py). These folders are shared by every test that
 asks for them, so no test may write into them: a test that writes gets its own
 cheap copy with :func:`export_copy` (graphs hard-linked, manifest copied), and a
 test that must prove nothing is written wraps the call in :func:`unchanged`.
@@ -173,7 +174,9 @@ def pytest_collection_finish(session: pytest.Session) -> None:
     reference checkpoint (1-2 min each) while the first tests run, once per
     run however many xdist workers there are (tests/once.py): no worker sits
     waiting on a trace it could have overlapped. The CLI's defaults are
-    ``ExportConfig``'s, so these are the in-process exports' twins.
+    ``ExportConfig``'s, so these are the in-process exports' twins. The
+    reference checkpoint is not traced here when the wheel test runs: its
+    installed ``ettrack-export`` makes ``ref_export`` (:func:`_ref_by_wheel`).
     """
     tool = _export_tool()
     if tool is None:
@@ -182,9 +185,11 @@ def pytest_collection_finish(session: pytest.Session) -> None:
 
     root = once.run_root(session.config)
     # the demo export is the one most tests wait for: it gets the CPU first; the reference export, needed by three
-    # files late in the run, takes what the workers leave (a test waiting on it leaves a core)
-    jobs = [("demo_export", DEMO_WEIGHTS, {"demo_export", "demo_int8_export"}, 0),
-            ("ref_export", REF_CKPT, {"ref_export"}, 10)]
+    # files late in the run, takes what the workers leave (a test waiting on it leaves a core), unless the wheel
+    # test's installed ettrack-export makes it (_ref_by_wheel)
+    jobs = [("demo_export", DEMO_WEIGHTS, {"demo_export", "demo_int8_export"}, 0)]
+    if not _ref_by_wheel(session):
+        jobs.append(("ref_export", REF_CKPT, {"ref_export"}, 10))
     for name, ckpt, fixtures, nice in jobs:
         if Path(ckpt).is_file() and _needed(session, fixtures):
             once.start_background(session.config, name, [str(tool), str(ckpt), str(root / name)], nice=nice)
@@ -207,11 +212,56 @@ def _session_export(request: pytest.FixtureRequest, name: str, ckpt: Path) -> Pa
     return once.shared(config, name, build)
 
 
+#: The test whose installed ``ettrack-export`` (the built wheel in a new environment) exports the reference checkpoint.
+WHEEL_EXPORT_TEST = "test_wheel.py::test_export_extra_every_command_from_outside"
+
+
+def _ref_by_wheel(session: pytest.Session) -> bool:
+    """Whether this run's ``ref_export`` is the wheel test's export (tests/wheel_env.py) rather than a trace of its own.
+
+    One torch.onnx trace (60-70 s of CPU) instead of two: the wheel test must run an installed ``ettrack-export``,
+    and the reference export must be ``ettrack-export``'s, so one run of the installed tool on the reference
+    checkpoint is both. Only where the run has the wheel test (else the reference export is traced as before) and
+    the checkpoint is there (else the wheel test exports the demo weights, and the reference tests skip).
+    """
+    return REF_CKPT.is_file() and any(item.nodeid.endswith(WHEEL_EXPORT_TEST) for item in session.items)
+
+
+def _wheel_ref_export(request: pytest.FixtureRequest, ckpt: Path) -> Path:
+    """The reference export made once for the run by the installed wheel's ``ettrack-export ... --int8``.
+
+    Where the wheel or its environment cannot be made, the wheel tests fail with the reason, and the reference
+    export is made here in-process instead, so the tests of the reference export still test it.
+    """
+    config = request.config
+
+    def build(out: Path) -> None:
+        from .wheel_env import export_reference
+
+        try:
+            export_reference(config, request.getfixturevalue("demo_export"), ckpt, out)
+        except (Exception, pytest.fail.Exception) as e:
+            (once.run_root(config) / "ref_export.wheel-failed").write_text(f"{type(e).__name__}: {e}"[-4000:])
+            shutil.rmtree(out, ignore_errors=True)
+            from ettrack.export.exporter import ExportConfig, run_export
+
+            run_export(ExportConfig(checkpoint=ckpt, out_dir=out), progress=lambda _m: None)
+
+    return once.shared(config, "ref_export", build)
+
+
 @pytest.fixture(scope="session")
 def ref_export(request: pytest.FixtureRequest, ref_ckpt: Path) -> Iterator[Path]:
-    """template.onnx + search.onnx + manifest.json exported (and verified) from the fixture checkpoint; read-only."""
+    """template.onnx + search.onnx + manifest.json exported (and verified) from the fixture checkpoint; read-only.
+
+    In a run with the wheel test it is the installed wheel's ``ettrack-export --int8`` (so it also holds an int8
+    variant, calibrated on the installed bundled clip); otherwise ``ettrack-export`` of this environment.
+    """
     pytest.importorskip("torch")
-    yield from _shared(_session_export(request, "ref_export", ref_ckpt))
+    if _ref_by_wheel(request.session):
+        yield from _shared(_wheel_ref_export(request, ref_ckpt))
+    else:
+        yield from _shared(_session_export(request, "ref_export", ref_ckpt))
 
 
 @pytest.fixture(scope="session")
