@@ -483,6 +483,11 @@ def outside_connects(trace: Path) -> list[str]:
     return out
 
 
+def inet_connects(trace: Path) -> int:
+    """How many IPv4/IPv6 ``connect`` lines the trace holds, loopback included (Ray's own connections are some)."""
+    return sum(1 for line in trace.read_text().splitlines() if CONNECT.search(line))
+
+
 def test_outside_connects_reads_strace_lines(tmp_path: Path) -> None:
     """The parser the next test relies on, on the lines strace wrote when Ray 2.61 probed (before the fix)."""
     trace = tmp_path / "t.txt"
@@ -588,12 +593,15 @@ def test_local_ray_no_traceback_no_outside_connect_resume_keeps_record(demo_expo
         def run(trace: Path, *ray_args: str) -> subprocess.CompletedProcess:
             args = [Path(sys.executable).parent / "ettrack-eval", "--onnx", demo_export, "--dataset", dataset,
                     "--format", "otb", "--results", results, "--no-progress", *ray_args]
-            # RAY_TMPDIR: this test's Ray folder, and no `ray start` record of another cluster on this machine
-            r = ns.run(["strace", "-f", "-qq", "-e", "trace=connect", "-o", trace, *args], timeout=DRIVE_TIMEOUT,
-                       check=False, RAY_TMPDIR=str(root / "t"))
+            # RAY_TMPDIR: this test's Ray folder, and no `ray start` record of another cluster on this machine.
+            # --seccomp-bpf: the traced processes stop only at connect(), not at every system call (the same lines;
+            # measured: the test's CPU 24 -> 18 s, its system time 12.6 -> 5.3 s, on the 2-core AMD EPYC).
+            r = ns.run(["strace", "-f", "--seccomp-bpf", "-qq", "-e", "trace=connect", "-o", trace, *args],
+                       timeout=DRIVE_TIMEOUT, check=False, RAY_TMPDIR=str(root / "t"))
             assert r.returncode == 0, r.stdout + r.stderr
             assert "Traceback" not in r.stderr and "Exception ignored" not in r.stderr, r.stderr
             assert outside_connects(trace) == [], "\n".join(outside_connects(trace))
+            assert inet_connects(trace) > 0, "strace saw no connect at all: the check above would hold vacuously"
             log = (root / "t" / "ray" / "session_latest" / "logs" / "dashboard.log").read_text()
             assert "Usage reporting is disabled." in log
             return r
