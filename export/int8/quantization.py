@@ -183,6 +183,13 @@ def calibrate(
             model_path, list(op_types), augmented_model_path=str(work_dir / "augmented.onnx"),
             calibrate_method=METHODS[method], extra_options=options,
         )
+        # onnxruntime's calibrator opens its session with default options, whose threads spin between runs; the
+        # same session as the runtime's (SessionConfig: no spinning, nothing optimized away, as the calibrator has
+        # it): the same ranges, bit for bit, and no core burnt waiting on this Python loop or on a busy machine
+        # (measured on a busy 2-core AMD EPYC: a 10-frame int8 variant 15.1 -> 13.0 s of CPU, the graph identical).
+        calibrator.infer_session = ort.InferenceSession(
+            calibrator.augmented_model_path, SessionConfig(optimization="none").options(),
+            providers=calibrator.execution_providers)
         for chunk in chunks_by_shape(feeds, CALIBRATION_CHUNK):
             calibrator.collect_data(FeedReader(chunk))
         ranges = calibrator.compute_data()
