@@ -356,7 +356,7 @@ def pytest_unconfigure(config: pytest.Config) -> None:
 #:   own trace must not meet the demo trace at the start);
 #: - the files that need the reference export late: it is traced at a lower priority, in the time the workers leave.
 #: Files not named keep their order, between the no-export files and the rest.
-NO_EXPORT_FIRST = ("test_cpp.py", "test_train.py", "test_install.py", "test_boxes.py", "test_crop.py",
+NO_EXPORT_FIRST = ("test_cpp.py", "test_train.py", "test_install.py", "test_boxes.py", "test_crop.py", "test_resize.py",
                    "test_track_math.py", "test_metrics.py", "test_status.py", "test_sources.py", "test_datasets.py",
                    "test_model.py", "test_architecture.py", "test_results.py", "test_live.py")
 LONGEST_NEXT = ("test_ray.py", "test_wheel.py", "test_backends.py", "test_int8.py", "test_bench.py", "test_openvino.py",
