@@ -57,9 +57,11 @@ FRAMES = 3
 #: slower, not faster (350 s against 196 s, measured on the loaded 2-core AMD EPYC), and one is what
 #: tests/aarch64/test_aarch64.py runs.
 THREADS = 1
-#: cpp.sh from nothing: ~4 min on a 2-core AMD EPYC under load (apt, the wheel, the cross build); 10x that.
+#: cpp.sh from nothing (the cross compiler installed): 97 s on the 2-core AMD EPYC, 223 s beside an emulated run
+#: (apt, the wheel, the cross build); 2400 s is 10x the slower. Cached: ~3 s.
 BUILD_TIMEOUT_S = 2400
-#: One emulated run (start, both graphs compiled, FRAMES frames): ~1 min measured on the loaded 2-core AMD EPYC.
+#: One emulated run (start, both graphs compiled, FRAMES frames), measured on the loaded 2-core AMD EPYC: the C++
+#: tool 78 s, the Python runtime 168 s (its imports included); 900 s is 5x the slower.
 RUN_TIMEOUT_S = 900
 
 #: Run in the emulated aarch64 Python: the Python runtime (OpenVINO fp32) on the PNG frames; prints one JSON line.
