@@ -9,7 +9,9 @@
 #      qemu-aarch64-static is installed, that the tool starts under it (--help).
 # Each step is stamped: a second run redoes only what changed (seconds when nothing did).
 # Run it on the emulator:  .aarch64/cpp/ettrack-track-cpp --onnx DIR INPUT --bbox x,y,w,h ...
-#   (a wrapper: qemu-aarch64-static -L .aarch64/cpp/sysroot .aarch64/cpp/build/ettrack-track-cpp "$@").
+#   (a wrapper: qemu-aarch64-static -cpu neoverse-n1 -L .aarch64/cpp/sysroot .aarch64/cpp/build/ettrack-track-cpp;
+#   ETTRACK_QEMU_CPU names another CPU, as for tests/aarch64. Not qemu's default "max": its SVE makes OpenVINO pick
+#   SVE kernels, which qemu emulates ~12x slower than NEON).
 # Exit status 0: built; 1: a step failed (one line says which, and why).
 set -euo pipefail
 
@@ -106,7 +108,7 @@ cat >"$ROOT/ettrack-track-cpp.tmp" <<EOF
 #!/bin/sh
 # ettrack-track-cpp for aarch64 on this x86 machine, under the emulator (scripts/aarch64/cpp.sh writes this).
 command -v qemu-aarch64-static >/dev/null || { echo "ettrack-track-cpp (aarch64): qemu-aarch64-static not found (bash scripts/aarch64/qemu.sh)" >&2; exit 127; }
-exec qemu-aarch64-static -L "$SYSROOT" "$TOOL" "\$@"
+exec qemu-aarch64-static -cpu "\${ETTRACK_QEMU_CPU:-neoverse-n1}" -L "$SYSROOT" "$TOOL" "\$@"
 EOF
 chmod +x "$ROOT/ettrack-track-cpp.tmp" && mv "$ROOT/ettrack-track-cpp.tmp" "$ROOT/ettrack-track-cpp"
 if command -v qemu-aarch64-static >/dev/null; then
