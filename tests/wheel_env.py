@@ -38,8 +38,14 @@ REF_RECORD = "ref_export.wheel.json"
 
 
 def env_of(venv: Path) -> dict[str, str]:
-    """The new environment alone: its bin first on PATH, nothing of the checkout's environment or user site."""
-    env = {k: v for k, v in os.environ.items() if k not in ("VIRTUAL_ENV", "PYTHONPATH", "PYTHONHOME")}
+    """The new environment alone: its bin first on PATH, nothing of the checkout's environment or user site.
+
+    Python writes its bytecode caches there as a user's Python does (PYTHONDONTWRITEBYTECODE, which some CI
+    machines set, is not passed on): with ``--no-compile`` installs, each command would otherwise compile every
+    module it imports again (torch, onnx and onnxruntime: ~4.5 s of CPU per command on the 2-core AMD EPYC).
+    """
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("VIRTUAL_ENV", "PYTHONPATH", "PYTHONHOME", "PYTHONDONTWRITEBYTECODE")}
     env.update(PATH=f"{venv / 'bin'}{os.pathsep}{env.get('PATH', '')}", PYTHONNOUSERSITE="1", VIRTUAL_ENV=str(venv))
     return env
 
