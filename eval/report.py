@@ -109,10 +109,16 @@ def longterm_lines(summaries: dict[str, dict]) -> list[str]:
         v, q = lt["vot_lt"], lt["vots"]
         adq = "n/a" if q["absence_quality"] is None else f"{q['absence_quality']:.3f}"
         ra = lt.get("frames_to_reacquire")
-        med = "n/a" if ra is None or ra["median_frames"] is None else f"{ra['median_frames']:g}"
+        med = ("n/a" if ra is None or ra["median_frames"] is None
+               else ra["median_frames"] if isinstance(ra["median_frames"], str) else f"{ra['median_frames']:g}")
         never = "" if ra is None else f" ({ra['never']})"
         lines.append(f"| {name} | {_num3(v['f_score'])} | {_num3(v['precision'])} | {_num3(v['recall'])} | "
                      f"{_num3(v['threshold'])} | {adq} ({q['adq_sequences']}) | {med}{never} | {v['sequences']} |")
+    over = [n for n, lt in rows.items() if isinstance(lt["vot_lt"]["recall"], float) and lt["vot_lt"]["recall"] > 1]
+    if over:
+        lines.append(f"\nRecall above 1 ({', '.join(over)}): the toolkit counts an absent frame reported absent as "
+                     "overlap 1 in the recall's sum but not in its count of visible frames (votchallenge/toolkit "
+                     "issue 122, open); kept, to stay the toolkit's figure.")
     return lines
 
 

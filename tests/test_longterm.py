@@ -286,12 +286,13 @@ def test_written_files_read_back_by_the_toolkit(tmp_path: Path) -> None:
 
 @pytest.fixture(scope="module")
 def absence_clips(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Two generated absence clips (LaSOT layout, out_of_view / full_occlusion flags), 40 frames of 120x160."""
-    from ettrack.train.synthetic import write_absence_clip
+    """One generated re-entry clip (LaSOT layout, out_of_view flags): 60 frames of 120x160, the target out on
+    frames 20-50 (31 absent: VOTS scores absence detection), back for the last 9 (a stretch to re-acquire)."""
+    from ettrack.train.synthetic import write_reentry_clip
 
-    root = tmp_path_factory.mktemp("lt_absence")
-    for kind in ("leave", "occlude"):
-        write_absence_clip(root / f"{kind}_02000", 2000, kind, frames=40, size=(120, 160))
+    root = tmp_path_factory.mktemp("lt_reentry")
+    _, absent = write_reentry_clip(root / "reentry_01002", 1002, frames=60, size=(120, 160))
+    assert absent.sum() > 10 and not absent[-1], "the design needs > 10 absent frames, then the target back"
     return root
 
 
@@ -306,6 +307,8 @@ def test_report_long_term_scores_end_to_end(demo_export: Path, absence_clips: Pa
     lt = json.loads((res / "summary.json").read_text())["trackers"]["ettrack"]["longterm"]
     md = (res / "summary.md").read_text()
     assert "## Long-term scores" in md and "| ettrack | " in md.split("## Long-term scores")[1]
+    # 31 of 60 frames absent: the empty predictions there lift recall past 1 (the toolkit's issue 122), said so
+    assert ("Recall above 1 (ettrack)" in md) == (lt["vot_lt"]["recall"] > 1)
 
     # the same figures from the result files: boxes, scores, statuses replayed by the recorded rule
     from ettrack.eval.evaluate import ResultLayout
@@ -323,15 +326,16 @@ def test_report_long_term_scores_end_to_end(demo_export: Path, absence_clips: Pa
     p, qa = precision_recall(seqs), quality_auxiliary(seqs)
     assert (lt["vot_lt"]["precision"], lt["vot_lt"]["recall"], lt["vot_lt"]["f_score"]) == (
         p["precision"], p["recall"], p["f_score"])
-    assert lt["vots"] == qa and qa["adq_sequences"] >= 1  # the leave clip is absent for more than 10 frames
-    assert lt["frames_to_reacquire"]["stretches"] == json.loads(
-        (res / "summary.json").read_text())["trackers"]["ettrack"]["reacquire"]["stretches"]
+    assert lt["vots"] == qa and qa["adq_sequences"] == 1  # absent for more than 10 frames
+    reacquire = json.loads((res / "summary.json").read_text())["trackers"]["ettrack"]["reacquire"]
+    assert lt["frames_to_reacquire"]["stretches"] == reacquire["stretches"] == 1  # .reacquire's, the same figures
+    assert lt["frames_to_reacquire"]["frames"] == reacquire["frames"]
 
     # the toolkit's layout: RESULTS/vot_results/<tracker>/longterm/<seq>/<seq>_001.txt, one line per frame
     folder = res / VOT_RESULTS_DIR / "ettrack" / VOT_EXPERIMENT
     for s in seqs:
         lines = (folder / s.name / f"{s.name}_001.txt").read_text().splitlines()
-        assert len(lines) == 40 and lines[0] == "1"
+        assert len(lines) == 60 and lines[0] == "1"
         assert [ln == "0" for ln in lines[1:]] == np.isnan(s.pred[1:, 0]).tolist()
     if VOT is not None:
         from vot.tracker.results import Results, Trajectory
