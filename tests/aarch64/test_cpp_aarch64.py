@@ -37,7 +37,7 @@ from .. import once
 from ..bounds import AARCH64_BOX_PX
 from ..conftest import VOT_BAG, need
 from ..test_cpp import BOX_TOL_PX, SCORE_TOL, _box_arg, _png_clip
-from .emulator import Emulator, EmulatorError, emulator, find_qemu
+from .emulator import CPU_VAR, DEFAULT_CPU, EmulatorError, emulator, find_qemu
 
 REPO = Path(__file__).resolve().parents[2]
 ROOT = REPO / ".aarch64" / "cpp"
@@ -45,11 +45,11 @@ SYSROOT = ROOT / "sysroot"
 TOOL = ROOT / "build" / "ettrack-track-cpp"
 SCRIPT = REPO / "scripts" / "aarch64" / "cpp.sh"
 
-#: The CPU qemu emulates for both aarch64 runtimes: Arm's Neoverse N1 (AWS Graviton2, Ampere Altra: ARMv8.2 with
-#: dot products and fp16, no SVE). qemu's default, ``max``, has SVE, for which OpenVINO's CPU plugin picks oneDNN's
-#: SVE kernels, and qemu emulates SVE far slower than NEON: an update took ~200 s there against ~16 s here
-#: (measured on the loaded 2-core AMD EPYC, the same boxes to the 4 decimals of the box file).
-EMULATED_CPU = "neoverse-n1"
+#: The CPU qemu emulates for both aarch64 runtimes: tests/aarch64/emulator.py's (ETTRACK_QEMU_CPU, else Neoverse N1,
+#: no SVE). Under qemu's default, ``max``, OpenVINO's CPU plugin picks oneDNN's SVE kernels, which qemu emulates far
+#: slower than NEON: the tool's update took ~200 s there against ~16 s on neoverse-n1 (the loaded 2-core AMD EPYC;
+#: the same boxes to the 4 decimals of the box file).
+EMULATED_CPU = os.environ.get(CPU_VAR) or DEFAULT_CPU
 #: Frames tracked on each side: the first (init) and FRAMES - 1 updates, the last of which starts from a box that
 #: earlier updates moved.
 FRAMES = 3
@@ -136,7 +136,8 @@ def arm_cpp(aarch64_tool: Path, qemu: Path, demo_export: Path, clip_png, tmp_pat
     """The aarch64 tool's boxes, scores and statuses on the clip, under the emulator."""
     folder, _frames, box = clip_png
     out = tmp_path_factory.mktemp("arm_cpp")
-    # the emulated CPU is EMULATED_CPU's for both runtimes: QEMU_CPU and the like are not passed on
+    # the emulated CPU is EMULATED_CPU for both runtimes (the Python one: Emulator.env): QEMU_CPU and the like are
+    # not passed on
     env = {k: v for k, v in os.environ.items() if not k.startswith(("QEMU_", "LD_"))}
     t0 = time.monotonic()
     r = _bounded([qemu, "-cpu", EMULATED_CPU, "-L", SYSROOT, aarch64_tool, "--onnx", demo_export, folder, "--bbox", _box_arg(box),
@@ -151,15 +152,12 @@ def arm_cpp(aarch64_tool: Path, qemu: Path, demo_export: Path, clip_png, tmp_pat
 
 
 @pytest.fixture(scope="session")
-def arm_python(aarch64_tool: Path, demo_export: Path, clip_png, qemu: Path, tmp_path_factory: pytest.TempPathFactory) -> dict:
+def arm_python(aarch64_tool: Path, demo_export: Path, clip_png) -> dict:
     """The Python runtime's boxes on the same frames, in the emulated aarch64 Python (scripts/aarch64/python_env.sh's;
-    tests/aarch64/emulator.py runs it), on the same EMULATED_CPU: qemu through a two-line wrapper that names it."""
+    tests/aarch64/emulator.py runs it, on EMULATED_CPU)."""
     folder, _frames, box = clip_png
-    wrapper = tmp_path_factory.mktemp("qemu") / f"qemu-aarch64-{EMULATED_CPU}"
-    wrapper.write_text(f'#!/bin/sh\nexec "{qemu}" -cpu {EMULATED_CPU} "$@"\n')
-    wrapper.chmod(0o755)
     try:
-        emu = Emulator(wrapper, emulator().folder)  # emulator(): the folder checked, and one smoke run
+        emu = emulator()  # the folder checked, and one smoke run
         t0 = time.monotonic()
         r = emu.run(["-c", ARM_PYTHON, str(demo_export), str(folder), json.dumps(list(box)), str(THREADS)],
                     RUN_TIMEOUT_S)
