@@ -68,7 +68,7 @@ from ettrack.runtime.tracker import manifest_status
 
 from .datasets import FORMATS, load_dataset
 from .evaluate import EttrackFactory, PeerFactory, ResultLayout, claim_rule, run_sequences
-from .longterm import VOT_EXPERIMENT, VOT_RESULTS_DIR, LongtermSequence, longterm_trajectory, write_vot_longterm
+from .longterm import VOT_RESULTS_DIR, LongtermSequence, longterm_trajectory, write_vot_trajectories
 from .metrics import default_mode, evaluate_sequence, lost_vs_absent
 from .peers import parse_peer
 from .reacquire import ReacquireCounts, reacquire_counts
@@ -142,9 +142,8 @@ def score_tracker(name: str, layout: ResultLayout, sequences, mode: str,
             counts = reacquire_counts(pred, seq_scores.ious, seq.ground_truth, ~visible, statuses, reacquired, wh)
             reacquire = counts if reacquire is None else reacquire + counts
             if track_scores is not None:  # the long-term scores read a confidence every frame
-                regions, conf = longterm_trajectory(pred, track_scores, statuses)
-                longterm.append(LongtermSequence(seq.name, regions, conf, np.asarray(seq.ground_truth, float),
-                                                 ~visible, wh))
+                trajectory = longterm_trajectory(pred, track_scores, statuses)
+                longterm.append(trajectory.sequence(seq.name, seq.ground_truth, ~visible, wh))
     fps = frames / seconds if seconds > 0 else None
     return TrackerScores(name, scores, fps, missing, lost, status, no_labels, no_scores, reacquire,
                          longterm), failures
@@ -320,13 +319,14 @@ def main(onnx_dir, dataset_dir, fmt, results_dir, name, sequences, workers, thre
 
 def write_vot_results(results_dir: Path, scored: list[TrackerScores]) -> None:
     """``--vot-results``: each tracker's long-term trajectories, as scored, in the toolkit's layout (a workspace's
-    ``results/``: ``<tracker>/longterm/<seq>/``); a folder that cannot be written is an :class:`InputError`."""
+    ``results/``): the VOT-LT one (a box every frame) in ``<tracker>/longterm/<seq>/``, the VOTS one (empty where
+    lost) in ``<tracker>/baseline/<seq>/``; a folder that cannot be written is an :class:`InputError`."""
     root = results_dir / VOT_RESULTS_DIR
     written = 0
     for ts in scored:
         for seq in ts.longterm:
             try:
-                write_vot_longterm(root / ts.name / VOT_EXPERIMENT, seq.name, seq.pred, seq.confidence)
+                write_vot_trajectories(root, ts.name, seq)
             except OSError as e:
                 raise InputError(f"cannot write --vot-results into {root}: {e.strerror or e}") from None
             written += 1

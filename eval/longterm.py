@@ -19,6 +19,13 @@ results and asserts equality:
   prediction; averaged over those sequences. The non-reported and
   drift-rate errors come from the same frame counts.
 
+The two benchmarks read absence differently, so a run has two trajectories
+(:func:`longterm_trajectory`): VOT-LT's convention is a box every frame with
+its confidence (absence is a low confidence, which the analysis thresholds;
+an empty prediction there would meet the toolkit's rule that two empty
+regions overlap 1 and lift recall past 1, votchallenge/toolkit issue 122);
+VOTS's is an empty prediction where the tracker says the target is absent.
+
 Regions are ``(T, 4)`` arrays ``x, y, w, h``; a NaN row is the toolkit's
 empty region (a ``Special``: ``0`` in a results file, ``nan,...`` in a
 ground-truth file). Frames to re-acquire are :mod:`.reacquire`'s, not
@@ -39,7 +46,8 @@ from ettrack.common.util import write_atomic
 
 __all__ = ["VOT_TOOLKIT_VERSION", "RESOLUTION", "ABSENCE_THRESHOLD", "LongtermSequence", "region_overlaps",
            "determine_thresholds", "tpr_curves", "precision_recall", "frame_counts", "quality_auxiliary",
-           "longterm_trajectory", "write_vot_longterm", "VOT_RESULTS_DIR", "VOT_EXPERIMENT"]
+           "LongtermTrajectory", "longterm_trajectory", "write_vot_longterm", "write_vot_trajectories", "VOT_RESULTS_DIR", "VOT_EXPERIMENT",
+           "VOTS_EXPERIMENT"]
 
 #: The vot-toolkit release whose analysis code these functions reproduce (and the oracle test runs).
 VOT_TOOLKIT_VERSION = "0.9.0"
@@ -49,20 +57,25 @@ RESOLUTION = 100
 ABSENCE_THRESHOLD = 10
 #: Folder of RESULTS/ laid out as a toolkit workspace's ``results/`` (:func:`write_vot_longterm`).
 VOT_RESULTS_DIR = "vot_results"
-#: The experiment name of the VOT-LT stacks (``vot-lt2019``..``vot-lt2022``: ``longterm``).
+#: The experiment name of the VOT-LT stacks (``vot-lt2019``..``vot-lt2022``: ``longterm``): VOT-LT trajectories.
 VOT_EXPERIMENT = "longterm"
+#: The experiment name of the VOTS stacks (``vots2023``..``vots2026``: ``baseline``): VOTS trajectories.
+VOTS_EXPERIMENT = "baseline"
 
 
 @dataclass(frozen=True)
 class LongtermSequence:
     """One tracked sequence as the long-term analyses see it.
 
-    ``pred`` (T, 4): the reported regions, NaN rows empty (no prediction;
-    frame 0 is the toolkit's initialisation marker, empty too).
-    ``confidence`` (T,): the reported confidence (0 where none was
-    reported, as the toolkit's ``.get('confidence', 0)``). ``gt`` (T, 4)
+    ``pred`` (T, 4): the reported regions as VOT-LT reads them, NaN rows
+    empty (no prediction; frame 0 is the toolkit's initialisation marker,
+    empty too). ``confidence`` (T,): the reported confidence (0 where none
+    was reported, as the toolkit's ``.get('confidence', 0)``). ``gt`` (T, 4)
     the ground truth, ``absent`` (T,) where the dataset marks the target
     absent, ``size`` the frame's (width, height), the overlap's bounds.
+    ``vots_pred`` (T, 4): the regions as VOTS reads them (empty where the
+    tracker reported the target absent), where the two conventions differ;
+    None: ``pred`` for both.
     """
 
     name: str
@@ -71,6 +84,12 @@ class LongtermSequence:
     gt: np.ndarray
     absent: np.ndarray
     size: tuple[int, int]
+    vots_pred: np.ndarray | None = None
+
+    @property
+    def absence_pred(self) -> np.ndarray:
+        """The trajectory VOTS's absence measures read: ``vots_pred``, or ``pred`` where there is one only."""
+        return self.pred if self.vots_pred is None else self.vots_pred
 
     def lt_groundtruth(self) -> np.ndarray:
         """The ground truth as a VOT-LT dataset writes it: absent and unknown frames ``nan`` (empty, ``Special``)."""
@@ -224,7 +243,8 @@ def precision_recall(seqs: Sequence[LongtermSequence], resolution: int = RESOLUT
 
 
 def frame_counts(seq: LongtermSequence) -> tuple[int, int, int, int, int]:
-    """``count_frames`` (threshold 0, bounded): tracked, failed, missed, hallucinated, noticed frames.
+    """``count_frames`` (threshold 0, bounded) on the VOTS trajectory: tracked, failed, missed, hallucinated,
+    noticed frames.
 
     As a VOTS dataset has it, an absent frame's ground truth is an empty
     region (not the unknown marker, which is skipped: here a visible frame
@@ -236,8 +256,9 @@ def frame_counts(seq: LongtermSequence) -> tuple[int, int, int, int, int]:
     gt = np.asarray(seq.gt, np.float64).reshape(-1, 4)
     unknown = ~absent & ~np.isfinite(gt).all(axis=1)
     # the empty ground truth of an absent frame overlaps nothing that matters: only the prediction's emptiness does
-    ov = region_overlaps(seq.pred, np.where(absent[:, None], np.nan, gt), seq.size)
-    pred_empty = _is_empty(seq.pred)
+    pred = seq.absence_pred
+    ov = region_overlaps(pred, np.where(absent[:, None], np.nan, gt), seq.size)
+    pred_empty = _is_empty(pred)
     gt_empty = _is_empty(gt) | absent
     known = ~unknown
     tracked = known & ~gt_empty & (ov > 0)
@@ -280,16 +301,36 @@ def quality_auxiliary(seqs: Sequence[LongtermSequence], absence_threshold: int =
 # -- what a long-term toolkit reads ----------------------------------------------------------------------------
 
 
-def longterm_trajectory(boxes: np.ndarray, scores: np.ndarray, statuses: Sequence[str]
-                        ) -> tuple[np.ndarray, np.ndarray]:
-    """ettrack's results as a long-term trajectory: (regions, confidence), NaN rows empty.
+@dataclass(frozen=True)
+class LongtermTrajectory:
+    """One run's two long-term trajectories (T rows each, NaN rows empty) and its confidence (T,).
+
+    ``vot_lt``: a box every frame (frame 0 the initialisation, empty), the
+    VOT-LT convention: a lost frame keeps the tracker's box and its low
+    confidence says "absent". ``vots``: the same with an empty prediction on
+    every ``lost`` frame, the VOTS convention. ``lost`` (T,) marks those.
+    """
+
+    vot_lt: np.ndarray
+    vots: np.ndarray
+    confidence: np.ndarray
+    lost: np.ndarray
+
+    def sequence(self, name: str, gt: np.ndarray, absent: np.ndarray, size: tuple[int, int]) -> LongtermSequence:
+        """The :class:`LongtermSequence` both analyses score: VOT-LT on ``vot_lt``, VOTS on ``vots``."""
+        return LongtermSequence(name, self.vot_lt, self.confidence, np.asarray(gt, np.float64),
+                                np.asarray(absent, bool), size, self.vots)
+
+
+def longterm_trajectory(boxes: np.ndarray, scores: np.ndarray, statuses: Sequence[str]) -> LongtermTrajectory:
+    """ettrack's results as long-term trajectories, each benchmark's convention (:class:`LongtermTrajectory`).
 
     Frame 0 is the initialisation (the toolkit's ``1`` marker, empty) with
     no confidence (the toolkit reads 0: ``ettrack-vot`` sends none on
-    initialize); a ``lost`` frame reports no prediction (empty, ``0``)
-    with its score as the confidence; every other frame its box and score.
-    Confidences as ``ettrack-vot`` sends them: clipped to [0, 1], 0 where not
-    finite.
+    initialize). VOT-LT: every other frame its box and score, ``lost`` ones
+    too (as ``ettrack-vot`` answers). VOTS: a ``lost`` frame reports no
+    prediction (empty, ``0``). Confidences as ``ettrack-vot`` sends them:
+    clipped to [0, 1], 0 where not finite.
     """
     from .vot import confidence as vot_confidence
 
@@ -299,12 +340,13 @@ def longterm_trajectory(boxes: np.ndarray, scores: np.ndarray, statuses: Sequenc
         raise ValueError(f"{len(b)} boxes, {len(s)} scores, {len(statuses)} statuses")
     lost = np.asarray([st == "lost" for st in statuses], bool)
     if len(b):
-        lost[0] = True
-    b[lost] = np.nan
+        b[0] = np.nan
+    vots = b.copy()
+    vots[lost] = np.nan
     conf = np.array([vot_confidence(v) for v in s], dtype=np.float64)
     if len(conf):
         conf[0] = 0.0
-    return b, conf
+    return LongtermTrajectory(b, vots, conf, lost)
 
 
 def write_vot_longterm(folder: Path, name: str, regions: np.ndarray, confidence: np.ndarray,
@@ -337,3 +379,12 @@ def write_vot_longterm(folder: Path, name: str, regions: np.ndarray, confidence:
     for path, text in files:
         write_atomic(path, text)
     return [p for p, _ in files]
+
+
+def write_vot_trajectories(root: Path, tracker: str, seq: LongtermSequence) -> list[Path]:
+    """``seq``'s trajectories where each toolkit stack reads them (a workspace's ``results/`` is ``root``):
+    the VOT-LT one in ``<tracker>/longterm/`` (the VOT-LT stacks' experiment), the VOTS one in
+    ``<tracker>/baseline/`` (the VOTS stacks'), both with the same confidence."""
+    base = Path(root) / tracker
+    return (write_vot_longterm(base / VOT_EXPERIMENT, seq.name, seq.pred, seq.confidence)
+            + write_vot_longterm(base / VOTS_EXPERIMENT, seq.name, seq.absence_pred, seq.confidence))

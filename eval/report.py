@@ -99,10 +99,11 @@ def longterm_lines(summaries: dict[str, dict]) -> list[str]:
         return []
     lines = ["\n## Long-term scores\n",
              f"As vot-toolkit {VOT_TOOLKIT_VERSION}'s analyses compute them (docs/eval.md, \"Long-term results and "
-             "scores\"): each frame's score is its confidence, a `lost` frame reports no prediction. VOT-LT tracking "
-             "precision, recall and F at the confidence threshold of the best F (curves averaged over the sequences); "
-             "VOTS absence-detection quality (frames reported absent / absent frames, over the sequences with more "
-             "than 10 absent frames); median frames to re-acquire (never: not re-acquired).", "",
+             "scores\"): each frame's score is its confidence. VOT-LT tracking precision, recall and F on a box every "
+             "frame (a `lost` frame's too: a low confidence says absent), at the confidence threshold of the best F "
+             "(curves averaged over the sequences); VOTS absence-detection quality on the same run with no "
+             "prediction where `lost` (frames reported absent / absent frames, over the sequences with more than 10 "
+             "absent frames); median frames to re-acquire (never: not re-acquired).", "",
              "| tracker | F-score | precision | recall | threshold | absence quality (sequences) | "
              "re-acquire (median frames, never) | sequences |", "|---|---|---|---|---|---|---|---|"]
     for name, lt in rows.items():
@@ -116,9 +117,10 @@ def longterm_lines(summaries: dict[str, dict]) -> list[str]:
                      f"{_num3(v['threshold'])} | {adq} ({q['adq_sequences']}) | {med}{never} | {v['sequences']} |")
     over = [n for n, lt in rows.items() if isinstance(lt["vot_lt"]["recall"], float) and lt["vot_lt"]["recall"] > 1]
     if over:
-        lines.append(f"\nRecall above 1 ({', '.join(over)}): the toolkit counts an absent frame reported absent as "
-                     "overlap 1 in the recall's sum but not in its count of visible frames (votchallenge/toolkit "
-                     "issue 122, open); kept, to stay the toolkit's figure.")
+        lines.append(f"\nRecall above 1 ({', '.join(over)}): the toolkit counts an empty prediction on an absent frame "
+                     "as overlap 1 in the recall's sum but not in its count of visible frames (votchallenge/toolkit "
+                     "issue 122, open): results with empty predictions (not ettrack's VOT-LT trajectory, a box every "
+                     "frame) were scored; kept, to stay the toolkit's figure.")
     return lines
 
 

@@ -6,7 +6,11 @@ rectangle, polygon and mask regions (a polygon or mask becomes its axis-aligned
 bounding box) and images as file paths, raw memory or encoded buffers, in the
 color channel. Each ``initialize`` request (re)starts a :class:`Tracker` on its
 image and region; each ``frame`` request is answered with the tracked
-rectangle and its ``confidence`` (the tracker's score in [0, 1]).
+rectangle and its ``confidence`` (the tracker's score in [0, 1]), a frame
+where the target is ``lost`` too: the VOT-LT convention, absence said by the
+low confidence, which the toolkit's long-term analysis thresholds (an empty
+region would count as found on absent frames in its recall: toolkit issue
+122). ``ettrack-eval --vot-results`` writes the same trajectory.
 
 The TraX bindings (PyPI ``vot-trax``, module ``trax``) are imported here only,
 when the command runs: the rest of the runtime never needs them.

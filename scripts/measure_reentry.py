@@ -28,7 +28,7 @@ from ettrack.common.params import RedetectParams, StatusParams
 from ettrack.common.util import write_atomic
 from ettrack.eval import reacquire as rq
 from ettrack.eval.datasets import load_dataset
-from ettrack.eval.longterm import LongtermSequence, longterm_trajectory, precision_recall, quality_auxiliary
+from ettrack.eval.longterm import longterm_trajectory, precision_recall, quality_auxiliary
 from ettrack.eval.metrics import evaluate_sequence
 from ettrack.runtime.loop import read_image_files
 from ettrack.runtime.sources import read_capture
@@ -55,8 +55,8 @@ def run(tracker: Tracker, seq) -> dict:
     gt = np.asarray(seq.ground_truth, float)
     ious = np.nan_to_num(iou(np.asarray(boxes), gt))
     absent = ~seq.visible
-    regions, conf = longterm_trajectory(np.asarray(boxes), np.asarray(scores), statuses)
-    return {"longterm": LongtermSequence(seq.name, regions, conf, gt, absent, (w, h)),
+    trajectory = longterm_trajectory(np.asarray(boxes), np.asarray(scores), statuses)
+    return {"longterm": trajectory.sequence(seq.name, gt, absent, (w, h)),
             "auc": evaluate_sequence(np.asarray(boxes), gt, "pysot", visible=seq.visible).auc,
             "counts": rq.reacquire_counts(np.asarray(boxes), ious, gt, absent, statuses, np.asarray(reacq), (w, h)),
             "record": {"boxes": boxes, "statuses": statuses, "reacquired": reacq},

@@ -35,6 +35,7 @@ from ettrack.eval.datasets import load_dataset
 from ettrack.eval.longterm import (
     VOT_EXPERIMENT,
     VOT_RESULTS_DIR,
+    VOTS_EXPERIMENT,
     LongtermSequence,
     determine_thresholds,
     frame_counts,
@@ -42,7 +43,7 @@ from ettrack.eval.longterm import (
     precision_recall,
     quality_auxiliary,
     region_overlaps,
-    write_vot_longterm,
+    write_vot_trajectories,
 )
 
 
@@ -92,13 +93,13 @@ def _vot_sequence(s: LongtermSequence, vots: bool):
     return seq
 
 
-def _vot_trajectory(s: LongtermSequence):
+def _vot_trajectory(pred: np.ndarray, confidence: np.ndarray):
     from vot.region import Special
     from vot.tracker.results import Trajectory
 
-    t = Trajectory(len(s.pred))
-    for i, row in enumerate(s.pred):
-        t.set(i, Special(1) if i == 0 else _vot_region(row), {"confidence": float(s.confidence[i])})
+    t = Trajectory(len(pred))
+    for i, row in enumerate(pred):
+        t.set(i, Special(1) if i == 0 else _vot_region(row), {"confidence": float(confidence[i])})
     return t
 
 
@@ -124,11 +125,14 @@ def _grid(values: list):
     return g
 
 
-def toolkit_scores(seqs: list[LongtermSequence], trajectories: dict | None = None) -> tuple[tuple, tuple]:
-    """((precision, recall, F), (NRE, DRE, ADQ)) by the toolkit's analyses, as its processor chains them."""
+def toolkit_scores(seqs: list[LongtermSequence], trajectories: dict | None = None,
+                   vots_trajectories: dict | None = None) -> tuple[tuple, tuple]:
+    """((precision, recall, F), (NRE, DRE, ADQ)) by the toolkit's analyses, as its processor chains them: the
+    VOT-LT ones on each sequence's ``pred``, the VOTS ones on its ``absence_pred`` (or the trajectories given)."""
     from vot.analysis import longterm as lt
 
-    trajs = trajectories or {s.name: _vot_trajectory(s) for s in seqs}
+    trajs = trajectories or {s.name: _vot_trajectory(s.pred, s.confidence) for s in seqs}
+    vots_trajs = vots_trajectories or {s.name: _vot_trajectory(s.absence_pred, s.confidence) for s in seqs}
     exp = _experiment(trajs)
     lt_seqs = [_vot_sequence(s, vots=False) for s in seqs]
     conf = _grid([lt._ConfidenceScores().subcompute(exp, None, q, None) for q in lt_seqs])
@@ -138,7 +142,7 @@ def toolkit_scores(seqs: list[LongtermSequence], trajectories: dict | None = Non
     fcurve = lt.FScoreCurve().compute(exp, [None], lt_seqs, [prcurve])
     pr = lt.PrecisionRecall().compute(exp, [None], lt_seqs, [prcurve, fcurve])[0, 0]
     vots_seqs = [_vot_sequence(s, vots=True) for s in seqs]
-    quality = _grid([lt.QualityAuxiliary().subcompute(exp, None, q, None) for q in vots_seqs])
+    quality = _grid([lt.QualityAuxiliary().subcompute(_experiment(vots_trajs), None, q, None) for q in vots_seqs])
     q = lt.AverageQualityAuxiliary().compute(exp, [None], vots_seqs, [quality])[0, 0]
     return tuple(pr), tuple(q)
 
@@ -157,8 +161,8 @@ def ours(seqs: list[LongtermSequence]) -> tuple[tuple, tuple]:
             (q["non_reported_error"], q["drift_rate_error"], q["absence_quality"]))
 
 
-def assert_same(seqs, trajectories=None) -> None:
-    want = toolkit_scores(seqs, trajectories)
+def assert_same(seqs, trajectories=None, vots_trajectories=None) -> None:
+    want = toolkit_scores(seqs, trajectories, vots_trajectories)
     got = ours(seqs)
     for w, g in zip(want, got, strict=True):
         assert all(same(float(x) if x is not None else None, y) for x, y in zip(w, g, strict=True)), (want, got)
@@ -171,7 +175,7 @@ def random_sequence(rng: np.random.Generator, name: str) -> LongtermSequence:
     """A clip with absent stretches (some longer than 10 frames), unknown frames, boxes on and off the target,
     half-pixel coordinates (rounding ties, and values just above a tie that float32, as the toolkit stores
     regions, turns into one), 1-pixel and empty boxes, boxes across the frame's border, no prediction on some
-    frames, and tied confidences."""
+    frames, tied confidences; half of them with a VOTS trajectory of their own (more empty predictions)."""
     w, h = int(rng.integers(6, 50)), int(rng.integers(6, 50))
     n = int(rng.integers(2, 45))
     gt = np.stack([rng.integers(-8, w + 4, n) + rng.choice([0, 0.25, 0.5], n),
@@ -191,7 +195,11 @@ def random_sequence(rng: np.random.Generator, name: str) -> LongtermSequence:
     pred[0] = np.nan  # the initialisation frame
     conf = rng.choice(np.concatenate([[0.0, 1.0, 0.5], rng.random(4)]), n)
     conf[0] = 0.0
-    return LongtermSequence(name, pred, conf, gt, absent, (w, h))
+    vots = None  # one trajectory for both, or (as ettrack writes them) VOTS's with more frames reported absent
+    if rng.random() < 0.5:
+        vots = pred.copy()
+        vots[rng.random(n) < 0.3] = np.nan
+    return LongtermSequence(name, pred, conf, gt, absent, (w, h), vots)
 
 
 @needs_vot
@@ -253,32 +261,55 @@ def test_hand_worked_conventions() -> None:
     assert quality_auxiliary([seq], absence_threshold=1)["absence_quality"] == 0.5
 
 
-def test_longterm_trajectory_marks_lost_and_the_first_frame() -> None:
+def test_longterm_trajectory_two_conventions() -> None:
+    """VOT-LT: a box every frame but the initialisation, lost ones too; VOTS: empty where lost; one confidence."""
     boxes = np.array([[1, 2, 3, 4], [5, 6, 7, 8], [9, 10, 11, 12], [1, 1, 1, 1]], float)
-    regions, conf = longterm_trajectory(boxes, np.array([np.nan, 0.7, 1.3, -0.1]),
-                                        ["tracking", "lost", "uncertain", "tracking"])
-    assert np.isnan(regions[:2]).all() and regions[2:].tolist() == boxes[2:].tolist()
-    assert conf.tolist() == [0.0, 0.7, 1.0, 0.0]  # as ettrack-vot sends them: clipped to [0, 1]
+    t = longterm_trajectory(boxes, np.array([np.nan, 0.7, 1.3, -0.1]), ["tracking", "lost", "uncertain", "lost"])
+    assert np.isnan(t.vot_lt[0]).all() and t.vot_lt[1:].tolist() == boxes[1:].tolist()
+    assert np.isnan(t.vots[[0, 1, 3]]).all() and t.vots[2].tolist() == boxes[2].tolist()
+    assert t.lost.tolist() == [False, True, False, True]
+    assert t.confidence.tolist() == [0.0, 0.7, 1.0, 0.0]  # as ettrack-vot sends them: clipped to [0, 1]
+    seq = t.sequence("s", boxes, np.zeros(4, bool), (20, 20))
+    assert seq.pred is t.vot_lt and seq.absence_pred is t.vots
     with pytest.raises(ValueError, match="3 statuses"):
         longterm_trajectory(boxes, np.zeros(4), ["tracking"] * 3)
 
 
+def test_lost_boxes_keep_vot_lt_recall_at_most_one() -> None:
+    """The convention's point, by hand: a target absent on 3 of 5 frames, reported lost there. As VOT-LT reads
+    it (boxes, low confidence) the best F is at 0.9: frame 1 alone, precision 1, recall 1 of the 2 visible frames
+    (frame 0, the initialisation, is an empty prediction: overlap 0); had the lost frames been empty predictions,
+    the toolkit's rule (two empty regions overlap 1) would count them in the sum: recall (1 + 3) / 2 at 0.1."""
+    gt = np.array([[10, 10, 20, 20], [10, 10, 20, 20], [0, 0, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0]], float)
+    boxes = np.array([[10, 10, 20, 20], [10, 10, 20, 20], [40, 40, 20, 20], [40, 40, 20, 20], [40, 40, 20, 20]])
+    t = longterm_trajectory(boxes, np.array([np.nan, 0.9, 0.1, 0.1, 0.1]), ["tracking"] * 2 + ["lost"] * 3)
+    absent = np.array([0, 0, 1, 1, 1], bool)
+    p = precision_recall([t.sequence("s", gt, absent, (100, 100))])
+    assert (p["precision"], p["recall"], p["threshold"]) == (1.0, 0.5, 0.9) and p["f_score"] == 2 / 3
+    assert max(p["recall_curve"]) <= 1
+    emptied = precision_recall([LongtermSequence("s", t.vots, t.confidence, gt, absent, (100, 100))])
+    assert (emptied["recall"], emptied["threshold"]) == (2.0, 0.1)  # the toolkit's issue 122, which VOT-LT avoids
+
+
 @needs_vot
 def test_written_files_read_back_by_the_toolkit(tmp_path: Path) -> None:
-    """``write_vot_longterm``'s files, read by the toolkit's ``Trajectory.read``, score as the arrays do."""
+    """``write_vot_trajectories``'s files (VOT-LT's under ``longterm/``, VOTS's under ``baseline/``), read by the
+    toolkit's ``Trajectory.read``, score as the arrays do."""
     from vot.region import Special
     from vot.tracker.results import Results, Trajectory
     from vot.workspace.storage import LocalStorage
 
-    seqs = [random_sequence(np.random.default_rng(11 + i), f"seq{i}") for i in range(3)]
-    trajs = {}
+    seqs = [random_sequence(np.random.default_rng(11 + i), f"seq{i}") for i in range(4)]
+    assert any(s.vots_pred is not None for s in seqs) and any(s.vots_pred is None for s in seqs)
+    trajs, vots_trajs = {}, {}
     for s in seqs:
-        write_vot_longterm(tmp_path, s.name, s.pred, s.confidence)
-        t = Trajectory.read(Results(LocalStorage(str(tmp_path / s.name))), f"{s.name}_001")
-        assert isinstance(t.region(0), Special) and t.region(0).code == 1
-        assert "confidence" not in t.properties(0)  # empty line: none reported, read as 0
-        trajs[s.name] = t
-    assert_same(seqs, trajs)
+        write_vot_trajectories(tmp_path, "ettrack", s)
+        for exp, into in ((VOT_EXPERIMENT, trajs), (VOTS_EXPERIMENT, vots_trajs)):
+            t = Trajectory.read(Results(LocalStorage(str(tmp_path / "ettrack" / exp / s.name))), f"{s.name}_001")
+            assert isinstance(t.region(0), Special) and t.region(0).code == 1
+            assert "confidence" not in t.properties(0)  # empty line: none reported, read as 0
+            into[s.name] = t
+    assert_same(seqs, trajs, vots_trajs)
 
 
 # -- the report, through the CLI, on tracked clips with absent frames ---------------------------------------
@@ -307,8 +338,10 @@ def test_report_long_term_scores_end_to_end(demo_export: Path, absence_clips: Pa
     lt = json.loads((res / "summary.json").read_text())["trackers"]["ettrack"]["longterm"]
     md = (res / "summary.md").read_text()
     assert "## Long-term scores" in md and "| ettrack | " in md.split("## Long-term scores")[1]
-    # 31 of 60 frames absent: the empty predictions there lift recall past 1 (the toolkit's issue 122), said so
-    assert ("Recall above 1 (ettrack)" in md) == (lt["vot_lt"]["recall"] > 1)
+    # 31 of 60 frames absent, lost on most: VOT-LT's trajectory keeps boxes there, so the toolkit's issue 122 (an
+    # empty prediction on an absent frame credited in recall's sum) cannot lift recall past 1
+    assert 0 <= lt["vot_lt"]["recall"] <= 1 and "Recall above 1" not in md
+    assert lt["vots"]["absence_quality"] > 0  # VOTS's trajectory: empty where lost, so absent frames are noticed
 
     # the same figures from the result files: boxes, scores, statuses replayed by the recorded rule
     from ettrack.eval.evaluate import ResultLayout
@@ -320,9 +353,8 @@ def test_report_long_term_scores_end_to_end(demo_export: Path, absence_clips: Pa
     for q in load_dataset(absence_clips, "lasot").sequences:
         boxes, _ = layout.read(q.name)
         scores = layout.read_scores(q.name)
-        regions, conf = longterm_trajectory(boxes, scores, status_sequence(scores, rule.status))
-        seqs.append(LongtermSequence(q.name, regions, conf, np.asarray(q.ground_truth, float), ~q.visible,
-                                     (160, 120)))
+        t = longterm_trajectory(boxes, scores, status_sequence(scores, rule.status))
+        seqs.append(t.sequence(q.name, q.ground_truth, ~q.visible, (160, 120)))
     p, qa = precision_recall(seqs), quality_auxiliary(seqs)
     assert (lt["vot_lt"]["precision"], lt["vot_lt"]["recall"], lt["vot_lt"]["f_score"]) == (
         p["precision"], p["recall"], p["f_score"])
@@ -331,19 +363,24 @@ def test_report_long_term_scores_end_to_end(demo_export: Path, absence_clips: Pa
     assert lt["frames_to_reacquire"]["stretches"] == reacquire["stretches"] == 1  # .reacquire's, the same figures
     assert lt["frames_to_reacquire"]["frames"] == reacquire["frames"]
 
-    # the toolkit's layout: RESULTS/vot_results/<tracker>/longterm/<seq>/<seq>_001.txt, one line per frame
-    folder = res / VOT_RESULTS_DIR / "ettrack" / VOT_EXPERIMENT
+    # the toolkit's layout: RESULTS/vot_results/<tracker>/{longterm,baseline}/<seq>/<seq>_001.txt, a line per frame:
+    # VOT-LT's a box on every frame but the first, VOTS's "0" (no prediction) on the lost ones
+    root = res / VOT_RESULTS_DIR / "ettrack"
     for s in seqs:
-        lines = (folder / s.name / f"{s.name}_001.txt").read_text().splitlines()
-        assert len(lines) == 60 and lines[0] == "1"
-        assert [ln == "0" for ln in lines[1:]] == np.isnan(s.pred[1:, 0]).tolist()
+        lines = (root / VOT_EXPERIMENT / s.name / f"{s.name}_001.txt").read_text().splitlines()
+        assert len(lines) == 60 and lines[0] == "1" and "0" not in lines[1:]
+        vots = (root / VOTS_EXPERIMENT / s.name / f"{s.name}_001.txt").read_text().splitlines()
+        assert len(vots) == 60 and vots[0] == "1"
+        assert [ln == "0" for ln in vots[1:]] == np.isnan(s.vots_pred[1:, 0]).tolist() and "0" in vots
     if VOT is not None:
         from vot.tracker.results import Results, Trajectory
         from vot.workspace.storage import LocalStorage
 
-        trajs = {s.name: Trajectory.read(Results(LocalStorage(str(folder / s.name))), f"{s.name}_001")
-                 for s in seqs}
-        assert_same(seqs, trajs)
+        def read(exp):
+            return {s.name: Trajectory.read(Results(LocalStorage(str(root / exp / s.name))), f"{s.name}_001")
+                    for s in seqs}
+
+        assert_same(seqs, read(VOT_EXPERIMENT), read(VOTS_EXPERIMENT))
 
 
 def test_vot_results_name_clash_is_refused(absence_clips: Path, tmp_path: Path) -> None:

@@ -277,6 +277,24 @@ def test_serve_initialize_frames_quit(frame_path):
     assert len(server.replies) == 5
 
 
+def test_serve_answers_a_lost_frame_with_the_box_and_its_confidence(frame_path):
+    """The VOT-LT convention (docs/eval.md, "Long-term results and scores"): a box every frame with its
+    confidence, a lost target's too; absence is said by the low confidence, which the analysis thresholds. An
+    empty region there would be scored as overlap 1 on absent frames, in recall's sum (toolkit issue 122)."""
+
+    class LostTracker(StubTracker):
+        def update(self, frame):
+            r = super().update(frame)
+            return TrackResult(r.box, r.score, "lost" if self._n > 1 else "tracking")
+
+    server = ScriptedServer([_request("initialize", frame_path, [(FakeRectangle(1, 1, 4, 4), {})]),
+                             _request("frame", frame_path), _request("frame", frame_path), _request("quit")])
+    assert serve(server, LostTracker(scores=(0.9, 0.05)), FakeTraxModule) == 2
+    (rect, props), = server.replies[2]  # the lost frame
+    assert isinstance(rect, FakeRectangle) and rect.bounds() == (2.0, 2.0, 3.0, 4.0)
+    assert props == {"confidence": 0.05}
+
+
 @pytest.mark.parametrize("requests, match", [
     ([_request("frame", None)], "before initialize"),
     ([_request("initialize", {"color": None}, [])], "0 objects"),
