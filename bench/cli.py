@@ -37,7 +37,7 @@ from ettrack.runtime.boxes import parse_box
 from ettrack.runtime.cli_options import check_output_folders, mkdirs_option, verify_option, version_option
 from ettrack.runtime.data import BUNDLED_CLIP
 from ettrack.runtime.manifest import load_manifest
-from ettrack.runtime.openvino_backend import BackendUnavailableError, import_openvino
+from ettrack.runtime.openvino_backend import OPENVINO_INT8, BackendUnavailableError, import_openvino
 from ettrack.runtime.session import BACKEND_PRECISIONS, BACKENDS, PRECISIONS, load_backend
 from ettrack.runtime.tracker import MultiTracker, Tracker
 
@@ -175,10 +175,6 @@ def _backend_variants(onnx_dir: Path, manifest, plan: Plan, notes: list[str], lo
     first (at the first thread count; the record serves the others).
     """
     named_b, named_p = set(plan.backends), set(plan.precisions)
-    for p in sorted(named_p):
-        if not any(p in BACKEND_PRECISIONS[b] for b in (named_b or BACKENDS)):
-            raise InputError(f"--precision {p}: no backend named offers it ({p} is offered by "
-                             f"{', '.join(b for b in BACKENDS if p in BACKEND_PRECISIONS[b])})")
     unusable: dict[str, str] = {}
     if not named_b or "openvino" in named_b:
         try:
@@ -211,6 +207,29 @@ def _backend_variants(onnx_dir: Path, manifest, plan: Plan, notes: list[str], lo
     return out
 
 
+def check_plan(manifest, plan: Plan) -> None:
+    """``--backend`` / ``--precision`` against the backends and the export, before anything is measured.
+
+    A named backend that is not installed, a precision no named backend
+    offers, or a variant the export lacks (the loader's own error) is refused
+    in a second, not after the machine record and the MatMul probe (~5 s of
+    CPU on a 2-core AMD EPYC). The same checks as the loads would make.
+    """
+    named_b = set(plan.backends)
+    if "openvino" in named_b:
+        import_openvino()  # a missing extra named by its install line
+    for p in sorted(set(plan.precisions)):
+        if not any(p in BACKEND_PRECISIONS[b] for b in (named_b or BACKENDS)):
+            raise InputError(f"--precision {p}: no backend named offers it ({p} is offered by "
+                             f"{', '.join(b for b in BACKENDS if p in BACKEND_PRECISIONS[b])})")
+        if p == "bf16":
+            continue  # the fp32 graphs, converted by OpenVINO
+        # int8 on OpenVINO also runs the export's NNCF model (runtime.openvino_backend.int8_variant_of)
+        usable = {p} | ({OPENVINO_INT8} if p == "int8" and "openvino" in (named_b or set(BACKENDS)) else set())
+        if not usable & set(manifest.variants):
+            manifest.graphs_for(p)  # the loader's own error, as the first load would raise it
+
+
 def _reference(variants: Sequence[Variant], rows: Sequence[dict]) -> int:
     """Index of the row the others are compared with: the fastest PyTorch row, else the first fp32 one."""
     torch_rows = [i for i, v in enumerate(variants) if v.name == "pytorch-eager"]
@@ -222,6 +241,7 @@ def _reference(variants: Sequence[Variant], rows: Sequence[dict]) -> int:
 def run_bench(onnx_dir: Path, checkpoint: Path | None, clip: M.Clip, clip_path: Path, plan: Plan, mode: str,
               peers: Sequence[PeerSpec], soak_frames: int | None, log: Callable[[str], None]) -> dict:
     manifest = load_manifest(onnx_dir)
+    check_plan(manifest, plan)
     result: dict = {"mode": mode, "machine": M.machine(), "onnx_dir": str(onnx_dir),
                     "clip": {"name": clip.name, "path": str(clip_path), "frames": len(clip.frames),
                              "init_box": list(clip.init_box)},
