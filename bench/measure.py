@@ -222,29 +222,19 @@ def soak(tracker, clip: Clip, frames: int, warmup: int = 50) -> dict[str, float]
 
 def machine() -> dict[str, object]:
     """The CPU (model, the instruction sets that decide which rows to expect: AVX-512, VNNI, AMX, AVX512-BF16),
-    cores, platform and library versions (openvino's read from its package metadata, not imported)."""
+    cores, platform and library versions (openvino's, torch's and onnx's read from their package metadata, not
+    imported: a bench without PyTorch rows does not load torch, 2-3 s of CPU, for its version string)."""
     from importlib.metadata import PackageNotFoundError, version
 
     import onnxruntime as ort
 
     versions = {"onnxruntime": ort.__version__, "numpy": np.__version__, "opencv": cv2.__version__,
                 "python": platform.python_version()}
-    try:
-        versions["openvino"] = version("openvino")
-    except PackageNotFoundError:
-        pass
-    try:
-        import torch
-
-        versions["torch"] = torch.__version__
-    except ImportError:
-        pass
-    try:
-        import onnx
-
-        versions["onnx"] = onnx.__version__
-    except ImportError:
-        pass
+    for package in ("openvino", "torch", "onnx"):
+        try:
+            versions[package] = version(package)
+        except PackageNotFoundError:
+            pass
     return {"cpu": cpu_model(), "cpu_summary": features_summary(),
             "instruction_sets": instruction_sets(),
             "native_bf16": has_native_bf16(), "logical_cores": os.cpu_count(), "platform": platform.platform(),
