@@ -259,6 +259,8 @@ DEMO_SIZE_SLOPE_MIN, DEMO_SIZE_BIAS_LOG_MAX, DEMO_PEAK_IOU_MIN, DEMO_SUCCESS50_M
 #: INT8_RELATIVE_BOUND (tests/test_int8.py: 0.1) of the outputs' scale, ~7 network units (cls up to 6.8, reg / 16
 #: up to ~6.3): 0.25 * 0.7 ~ 0.18, plus fp32's 1e-4. 0.2. A kernel that saturates (x86 AVX2's u8 x s8 pair sums,
 #: which ARM's dot products do not) or a scale read wrong gives differences of the int8 error's own size, ~0.7.
+#: Measured 2026-12-18 (qemu-user 10.0 neoverse-n1 on a 2-core AMD EPYC Zen 3, onnxruntime 1.32): 0.042 (cls 0.012,
+#: reg / 16 0.042; template features 2.6e-6, no quantized op there), ~5x under the bound.
 INT8_AARCH64_BOUND = 0.2
 
 #: The fp32 tracker on aarch64 against x86 over vot_bag's first frames (init + 2 updates), frame px. ARM's network
@@ -267,4 +269,5 @@ INT8_AARCH64_BOUND = 0.2
 #: frame px): ~3.5e-4 px per update, and the smoothed size moves less (lr < 1); 2 updates add to <= 7e-4. The crops
 #: must be byte-identical for this (a crop off by one grey level moves the net by ~1e-2, the box by ~0.5 px) and the
 #: peak must not flip (a margin of 1e-5 between the two best cells is not met on real frames). 1e-3 px: issue 24.
+#: Measured 2026-12-18 (as above): 1.35e-5 px; fp32 network 6.7e-6, OpenVINO's ARM plugin 7.6e-6 network units.
 AARCH64_BOX_PX = 1e-3

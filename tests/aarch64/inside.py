@@ -20,7 +20,8 @@ report ``.json``, and the parts to run:
   inputs whatever the template graph gave; a backend that cannot load writes
   its one-line refusal into the report instead;
 * ``track``: the fp32 tracker from ``box`` over ``frames``;
-* ``video``: the first ``frames`` frames of ``path`` decoded by OpenCV.
+* ``video``: the first ``frames`` frames of ``path`` decoded by OpenCV;
+* ``images``: JPEG files decoded by ``cv2.imread``.
 """
 
 from __future__ import annotations
@@ -95,6 +96,14 @@ def _video(job: dict[str, Any]) -> np.ndarray:
     return np.stack(frames)
 
 
+def _images(job: dict[str, Any]) -> np.ndarray:
+    """JPEG frames as ``cv2.imread`` decodes them: the image-folder layouts (OTB, LaSOT, GOT-10k) ettrack reads."""
+    frames = [cv2.imread(p) for p in job["images"]["paths"]]
+    if any(f is None for f in frames):
+        raise RuntimeError(f"cannot read {job['images']['paths']}")
+    return np.stack(frames)
+
+
 def versions() -> dict[str, str]:
     """The machine and the libraries' versions, as this interpreter sees them."""
     import onnxruntime
@@ -122,6 +131,8 @@ def run_job(job: dict[str, Any], arrays: dict[str, np.ndarray]) -> tuple[dict[st
         parts.append(("track", lambda: report.__setitem__("boxes", _track(job, arrays, threads))))
     if "video" in job:
         parts.append(("video", lambda: out.__setitem__("video", _video(job))))
+    if "images" in job:
+        parts.append(("images", lambda: out.__setitem__("images", _images(job))))
     for name, part in parts:
         t0 = time.perf_counter()
         refusal = part()

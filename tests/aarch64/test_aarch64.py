@@ -31,7 +31,7 @@ from ettrack.runtime.crop import channel_means
 from ettrack.runtime.manifest import load_manifest
 
 from ..bounds import AARCH64_BOX_PX, FP32_BOUND, INT8_AARCH64_BOUND
-from ..conftest import VOT_BAG, need
+from ..conftest import OTB_CROSSING, VOT_BAG, need
 from . import inside
 from .emulator import EmulatorError, emulator
 
@@ -64,7 +64,8 @@ def _job(tmp: Path, fp32: Path, int8: Path) -> tuple[dict[str, Any], dict[str, n
         {"frame": 1, "center": [w - 10.0, h - 20.0], "side": sides[p.search_size], "out": p.search_size},
     ]
     pad = channel_means(frames[0])
-    job: dict[str, Any] = {"threads": THREADS, "pad": pad.tolist(), "crops": crops, "video": video,
+    images = {"paths": [str(p) for p in sorted((need(OTB_CROSSING) / "img").glob("*.jpg"))[:FRAMES]]}
+    job: dict[str, Any] = {"threads": THREADS, "pad": pad.tolist(), "crops": crops, "video": video, "images": images,
                            "track": {"export": str(fp32), "box": box},
                            "networks": [{"name": "fp32", "export": str(fp32), "backend": "onnxruntime", "precision": "fp32"},
                                         {"name": "int8", "export": str(int8), "backend": "onnxruntime", "precision": "int8"},
@@ -136,11 +137,16 @@ def test_crops_bit_exact(results: dict[str, Any]) -> None:
     assert all(": 0 of" in line for line in diffs), "; ".join(diffs)
 
 
-def test_video_decoded_identically(results: dict[str, Any]) -> None:
-    """OpenCV's ARM build decodes the clip to the very bytes x86's does (what ettrack-track reads on ARM)."""
-    a, b = results["arm"]["video"], results["frames"]
-    assert a.shape == b.shape
-    assert np.array_equal(a, b), f"{int(np.count_nonzero(a != b))} of {a.size} decoded values differ"
+def test_jpeg_frames_decode_identically_videos_may_not(results: dict[str, Any]) -> None:
+    """Image folders (JPEG, libjpeg-turbo) decode to the same bytes on ARM as on x86, so a benchmark layout gives x86's
+    boxes there. A video does not: FFmpeg's ARM build decodes vot_bag's AVI up to 3 levels apart (measured
+    2026-12-18: 81 % of the values, mean 0.85; docs/arm.md), which ettrack cannot undo; printed, not held."""
+    a, b = results["arm"]["images"], results["x86"]["images"]
+    assert a.shape == b.shape and np.array_equal(a, b), f"{int(np.count_nonzero(a != b))} of {a.size} JPEG values differ"
+    v, w = results["arm"]["video"].astype(np.int16), results["frames"].astype(np.int16)
+    assert v.shape == w.shape
+    d = np.abs(v - w)
+    print(f"video decode, aarch64 vs x86: {np.count_nonzero(d)} of {d.size} values differ, by up to {int(d.max())}")
 
 
 def test_fp32_parity(results: dict[str, Any]) -> None:
