@@ -6,9 +6,9 @@ native (OpenVINO's bf16 path is only worth running, and only honestly labelled
 "bf16", where one of them is there). Reports name the CPU and these flags so a
 reader knows which rows to expect on their machine. On ARM the same holds for
 NEON's fp16 arithmetic, dot products (dotprod), int8 matrix multiply (i8mm),
-bf16 and SVE, read from the kernel's HWCAP bits (what the running process may
-use, true under qemu-user too, whose /proc/cpuinfo is the host's), else from the
-``Features`` line. Linux only reads them (``/proc/cpuinfo``); elsewhere the
+bf16 and SVE, from the kernel's ``Features`` line, else from its HWCAP bits (what
+the running process may use; an emulator that passes the host's x86
+/proc/cpuinfo through, as older qemu-user does, leaves only those). Linux only reads them (``/proc/cpuinfo``); elsewhere the
 flags are unknown (``None``), not absent. Pure stdlib.
 """
 
@@ -140,8 +140,8 @@ def _fields() -> list[dict[str, str]] | None:
 
 
 def _is_arm() -> bool:
-    """ARM flags apply: the cpuinfo is an ARM one (``Features``), or this process runs on aarch64 (under qemu-user
-    the cpuinfo is the host's x86 one, and only the aux vector tells the truth)."""
+    """ARM flags apply: the cpuinfo is an ARM one (``Features``), or this process runs on aarch64 (where an emulator
+    passes the host's x86 cpuinfo through, only the aux vector tells the truth)."""
     blocks = _fields() or [{}]
     if "Features" in blocks[0]:
         return True
@@ -157,7 +157,7 @@ def cpu_model() -> str:
     if first.get("model name") and "Features" not in first:
         name = first["model name"]
         if platform.machine().lower() in ("aarch64", "arm64") and "flags" in first:
-            return f"aarch64 emulated on {name}"  # qemu-user passes the host's /proc/cpuinfo through
+            return f"aarch64 emulated on {name}"  # an emulator passing the host's cpuinfo through
         return name
     cores = _arm_cores(blocks)
     if cores:

@@ -60,8 +60,9 @@ def _arm_cpuinfo(cores: list[tuple[str, str, str]], features: str, board: str = 
 
 _A76_FEATURES = "fp asimd evtstrm aes pmull sha1 sha2 crc32 atomics fphp asimdhp cpuid asimdrdm lrcpc dcpop asimddp"
 #: The ARM boards of docs/arm.md and a Neoverse server, as their kernels print /proc/cpuinfo (the layout and the
-#: Features of each core type as the boards' published dumps show them): the parser's cases, since qemu-user shows the
-#: host's x86 text and no ARM machine is here. ``native_bf16`` is x86's AMX / AVX512-BF16 path, never ARM's.
+#: Features of each core type as the boards' published dumps show them): the parser's cases: no ARM board is here,
+#: and qemu-user 10 synthesizes one text only, its emulated CPU's (tests/aarch64 checks that one). ``native_bf16``
+#: is x86's AMX / AVX512-BF16 path, never ARM's.
 RPI5 = CpuKind("rpi5", "4x Cortex-A76 (Raspberry Pi 5 Model B Rev 1.0)", _A76_FEATURES, False,
                ("NEON", "FP16", "dotprod"),
                _arm_cpuinfo([("0x4", "0xd0b", "1")] * 4, _A76_FEATURES, "Raspberry Pi 5 Model B Rev 1.0"))

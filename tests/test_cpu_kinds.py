@@ -68,7 +68,8 @@ def test_hwcap_bits_are_the_kernels(monkeypatch):
 
 
 def test_emulated_aarch64_reads_the_aux_vector_not_the_hosts_flags(tmp_path, monkeypatch):
-    """Under qemu-user /proc/cpuinfo is the x86 host's: the model says so and the flags come from HWCAP."""
+    """An emulator that passes the x86 host's /proc/cpuinfo through (older qemu-user): the model says so and the
+    flags come from HWCAP."""
     (tmp_path / "cpuinfo").write_text(XEON_AMX.cpuinfo())
     monkeypatch.setattr(cpu, "cpuinfo_path", lambda: tmp_path / "cpuinfo")  # the host's text, not an injection
     monkeypatch.delenv(cpu.CPUINFO_VAR, raising=False)

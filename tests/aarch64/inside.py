@@ -108,7 +108,11 @@ def versions() -> dict[str, str]:
     """The machine and the libraries' versions, as this interpreter sees them."""
     import onnxruntime
 
-    out = {"machine": platform.machine(), "python": platform.python_version(), "numpy": np.__version__,
+    from ettrack.common import cpu
+
+    hwcap = cpu._hwcap_features()
+    out = {"machine": platform.machine(), "cpu": cpu.features_summary(),
+           "hwcap": " ".join(sorted(hwcap)) if hwcap is not None else "none", "python": platform.python_version(), "numpy": np.__version__,
            "opencv": cv2.__version__, "onnxruntime": onnxruntime.__version__}
     try:
         import openvino

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +34,7 @@ from ettrack.runtime.manifest import load_manifest
 from ..bounds import AARCH64_BOX_PX, FP32_BOUND, INT8_AARCH64_BOUND
 from ..conftest import OTB_CROSSING, VOT_BAG, need
 from . import inside
-from .emulator import EmulatorError, emulator
+from .emulator import CPU_VAR, DEFAULT_CPU, EmulatorError, emulator
 
 #: Frames of vot_bag: the init frame and 2 updates (the emulated tracker takes ~20 s an update on a quiet 2-core
 #: AMD EPYC, and the whole check has 8 minutes of CI).
@@ -122,6 +123,14 @@ def test_emulated_side_is_aarch64(results: dict[str, Any]) -> None:
     arm, x86 = results["arm_report"]["versions"], results["x86_report"]["versions"]
     print(f"aarch64: {arm}\nx86: {x86}\naarch64 seconds: {results['arm_report']['seconds']}")
     assert arm["machine"] == "aarch64" and x86["machine"] == "x86_64"
+    # the CPU report on ARM: qemu 10 gives the guest an ARM /proc/cpuinfo of the emulated CPU, and the aux vector's
+    # HWCAP bits (read through getauxval, for real here) name the same features. A Neoverse N1 has NEON, fp16 and
+    # dot products, no SVE, i8mm or bf16.
+    assert "NEON" in arm["cpu"] and "AVX" not in arm["cpu"], arm["cpu"]
+    if (os.environ.get(CPU_VAR) or DEFAULT_CPU) == "neoverse-n1":
+        assert re.match(r"\d+x Neoverse-N1, |aarch64 emulated on ", arm["cpu"]), arm["cpu"]
+        assert arm["cpu"].endswith(": NEON, FP16, dotprod"), arm["cpu"]
+        assert arm["hwcap"] == "asimd asimddp asimdhp", arm["hwcap"]
 
 
 def test_crops_bit_exact(results: dict[str, Any]) -> None:
