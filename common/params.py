@@ -159,19 +159,68 @@ class StatusParams:
 class RedetectParams:
     """Re-detection of a lost target (``Tracker.from_export(..., redetect=RedetectParams())``).
 
-    While a target is ``lost``, ``budget`` search crops per frame, at the
-    target's last scale, tiled over the frame (``ettrack.runtime.redetect``),
-    go through the search graph as one batch beside the local search. A tile
-    holds a crop's central half, so a frame of W x H takes about
-    ceil(2W / side) * ceil(2H / side) tiles: ``budget`` sets how many frames
-    one sweep over it takes, and the FPS while lost (docs/redetect.md).
+    While a target is ``lost``, search crops tiled over the frame
+    (``ettrack.runtime.redetect``) go through the search graph as one batch
+    beside the local search; the best peak becomes a candidate, tracked until
+    it is confirmed (the tracker jumps there) or dropped. docs/redetect.md has
+    the figures behind each field. The defaults are 0.3's search:
+
+    * ``budget``: search crops per lost frame; ``None``: as many as fit in
+      ``cost`` times a tracked frame's time (measured as it runs, so the
+      crops per frame follow the machine: not reproducible bit for bit).
+    * ``scales``: tile sides relative to the last local search's (1: the
+      target's last size); several scales are interleaved frame by frame.
+    * ``order``: ``"raster"`` (row by row) or ``"prior"`` (nearest first to
+      where the target was lost or to a frame border, where targets return).
+    * ``confirm_scales``: crops on a pending candidate, relative to its size;
+      the best value each update carries the candidate on.
+    * ``confirm``: updates at or above ``track_above`` that accept a
+      candidate (``None``: the status rule's ``frames`` in a row, 0.3's
+      rule); ``patience``: updates below it in a row a candidate survives;
+      ``far``/``far_confirm``: a candidate farther than ``far`` search sides
+      from where the target was lost needs ``far_confirm`` more (``None``:
+      no such rule).
     """
 
-    budget: int = 1
+    budget: int | None = 1
+    cost: float = 4.0
+    scales: tuple[float, ...] = (1.0,)
+    order: str = "raster"
+    confirm_scales: tuple[float, ...] = (1.0,)
+    confirm: int | None = None
+    patience: int = 0
+    far: float | None = None
+    far_confirm: int = 0
 
     def __post_init__(self) -> None:
-        if not is_integer(self.budget) or self.budget < 1:
+        if self.budget is not None and (not is_integer(self.budget) or self.budget < 1):
             raise ValueError(f"redetect budget must be a whole number >= 1, got {self.budget!r}")
+        if not (isinstance(self.cost, numbers.Real) and self.cost > 1):
+            raise ValueError(f"redetect cost must be a number > 1 (a lost frame's time over a tracked one's), "
+                             f"got {self.cost!r}")
+        for name in ("scales", "confirm_scales"):
+            v = getattr(self, name)
+            if not v or not all(isinstance(x, numbers.Real) and 0 < x < math.inf for x in v):
+                raise ValueError(f"redetect {name} must be positive finite numbers, got {v!r}")
+            object.__setattr__(self, name, tuple(float(x) for x in v))
+        if self.order not in ("raster", "prior"):
+            raise ValueError(f"redetect order must be 'raster' or 'prior', got {self.order!r}")
+        if self.confirm is not None and (not is_integer(self.confirm) or self.confirm < 1):
+            raise ValueError(f"redetect confirm must be a whole number >= 1, got {self.confirm!r}")
+        for name in ("patience", "far_confirm"):
+            v = getattr(self, name)
+            if not is_integer(v) or v < 0:
+                raise ValueError(f"redetect {name} must be a whole number >= 0, got {v!r}")
+        if self.far is not None and not (isinstance(self.far, numbers.Real) and 0 < self.far < math.inf):
+            raise ValueError(f"redetect far must be a number > 0 (search sides), got {self.far!r}")
+
+    @property
+    def legacy(self) -> bool:
+        """0.3's search: a fixed budget of raster tiles at the last scale, one crop on a candidate, dropped on
+        one low update, accepted by the status rule."""
+        return (self.budget is not None and self.scales == (1.0,) and self.order == "raster"
+                and self.confirm_scales == (1.0,) and self.confirm is None and self.patience == 0
+                and self.far_confirm == 0)
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -28,7 +28,7 @@ from ettrack.common.params import STATUS_QUANTITIES, TrackerParams
 from . import track_math as tm
 
 __all__ = ["MEASURES", "SIDELOBE_RADIUS", "peak_measures", "measure", "penalised_map", "tile_centers",
-           "scan_order", "Candidate", "best_candidate", "peak_center"]
+           "scan_order", "prior_order", "crops_in_time", "Candidate", "best_candidate", "peak_center"]
 
 #: Cells either side of the peak left out of the sidelobe (a 5x5 block on the 16x16 map: the peak of a target
 #: spans the 1 to 4 cells within L1 distance 16 search px, docs/training.md, plus one cell of blur each side).
@@ -140,6 +140,34 @@ def scan_order(n_tiles: int, budget: int, cursor: int) -> tuple[np.ndarray, int]
     take = min(int(budget), n)
     idx = (int(cursor) + np.arange(take)) % n
     return idx.astype(np.int64), (int(cursor) + take) % n
+
+
+def prior_order(tiles: np.ndarray, anchor: tuple[float, float], frame_wh: tuple[int, int]) -> np.ndarray:
+    """``tiles`` (N, 2) reordered, where a lost target comes back first: by the smaller of the distance to
+    ``anchor`` (where it was lost) and the distance to the nearest frame border (where one walks back in).
+
+    The frame's middle, far from both, comes last; ties keep raster order
+    (a stable sort), so the order is a pure function of its inputs.
+    """
+    t = np.asarray(tiles, dtype=np.float64).reshape(-1, 2)
+    w, h = float(frame_wh[0]), float(frame_wh[1])
+    to_anchor = np.hypot(t[:, 0] - float(anchor[0]), t[:, 1] - float(anchor[1]))
+    to_border = np.minimum.reduce([t[:, 0], w - t[:, 0], t[:, 1], h - t[:, 1]])
+    return t[np.argsort(np.minimum(to_anchor, to_border), kind="stable")]
+
+
+def crops_in_time(cost: float, frame_s: float, crop_s: float, most: int) -> int:
+    """How many scan crops a lost frame may take so that it costs at most ``cost`` times a tracked frame.
+
+    ``frame_s``: a tracked frame's time (the local search, which a lost
+    frame runs too); ``crop_s``: one scan crop's time (crop and network,
+    measured on the scans so far). At least 1 (the search must move on),
+    at most ``most`` (a whole sweep).
+    """
+    if not (frame_s > 0 and crop_s > 0):
+        return max(1, min(int(most), 1))
+    n = math.floor((float(cost) - 1.0) * frame_s / crop_s)
+    return max(1, min(int(most), n))
 
 
 class Candidate(NamedTuple):

@@ -23,6 +23,7 @@ import inspect
 import os
 import time
 import warnings
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TypeVar
@@ -88,11 +89,28 @@ class TargetState:
 
 @dataclass
 class _Search:
-    """A lost target's search: the next tile to scan, and the candidate being confirmed (None: none yet)."""
+    """A lost target's search: the next tile to scan, and the candidate being confirmed (None: none yet).
+
+    ``anchor``/``anchor_size``: where the target was, and its size, when it
+    was lost (the prior order's centre and the scales' base); ``tiles``: per
+    scale (centres, side, scale, target size), in scan order, with its own
+    ``cursors``; ``highs``/``misses``: the candidate's updates at or above
+    ``track_above`` so far, and below it in a row; ``needed``: highs that
+    accept it.
+    """
 
     cursor: int = 0
     center: np.ndarray | None = None
     size: np.ndarray | None = None
+    anchor: np.ndarray | None = None
+    anchor_size: np.ndarray | None = None
+    tiles: list | None = None
+    cursors: list | None = None
+    turn: int = 0
+    highs: int = 0
+    misses: int = 0
+    needed: int = 0
+    confirmed: bool = False
 
 
 def export_status(backend: Backend) -> StatusParams:
@@ -265,6 +283,9 @@ class MultiTracker(_FromExport):
         self.redetect_params: RedetectParams | None = (
             RedetectParams() if redetect is True else (redetect or None))
         self._lost_search: dict[int, _Search] = {}  # per lost target: the scan's cursor and a pending candidate
+        # a time budget's yardsticks (RedetectParams.budget None): recent local-search and scan-crop seconds
+        self._frame_s: deque[float] = deque(maxlen=15)
+        self._crop_s: deque[float] = deque(maxlen=15)
         self.last_results: list[TrackResult] = []
 
     @property
@@ -360,14 +381,21 @@ class MultiTracker(_FromExport):
             crop_s, net_s, post_s = crop_s + (t1 - t0), net_s + (t2 - t1), post_s + (t3 - t2)
             t0 = t3
         searched: dict[int, list[tuple[float, float, float, float]]] = {}
+        fed = values
+        if self.redetect_params is not None:
+            self._frame_s.append(crop_s + net_s + post_s)
         if self.redetect_params is not None and LOST in self._status.statuses:
-            timing = self._search_lost(frame, values, searched)
+            fed = values.copy()
+            timing = self._search_lost(frame, values, fed, searched)
             crop_s, net_s = crop_s + timing[0], net_s + timing[1]
             t0 = time.perf_counter()
-        statuses = self._status.update(values.tolist())
+        statuses = self._status.update(fed.tolist())
         reacquired = set()
         for i in list(self._lost_search):
             pending = self._lost_search[i]
+            if pending.confirmed:  # confirmed by its own count (RedetectParams.confirm): tracked from here
+                self._status._filters[i].reset()  # a fresh hysteresis (tracking), as at init: the box is new
+                statuses[i] = TRACKING
             if statuses[i] == LOST:
                 continue
             if pending.center is not None and statuses[i] == TRACKING:  # the hysteresis accepted the candidate
@@ -382,47 +410,55 @@ class MultiTracker(_FromExport):
         self.last_results = results
         return results
 
-    def _search_lost(self, frame: np.ndarray, values: np.ndarray,
+    def _search_lost(self, frame: np.ndarray, values: np.ndarray, fed: np.ndarray,
                      searched: dict[int, list[tuple[float, float, float, float]]]) -> tuple[float, float]:
         """Search for every lost target beyond its window (docs/redetect.md); (crop, network) seconds spent.
 
-        A target with a pending candidate tracks the candidate with one crop
-        centred on it (the reference step, from the candidate's centre); one
-        without scans ``budget`` tiles at its last scale and takes the best
-        peak. A candidate whose quantity reaches ``track_above`` replaces
-        the local value in ``values`` (what the status reads this frame);
-        one below it is dropped. It is accepted by :meth:`update` once the
-        status says ``tracking`` (``frames`` such updates in a row).
+        A target with a pending candidate tracks it with crops centred on it
+        (one per ``confirm_scales``, the reference step from the candidate's
+        centre, the best value carries it on); one without scans tiles (the
+        budget's count, :meth:`_scan_tiles`) and takes the best peak. A
+        candidate's value replaces the local one in ``values`` (reported)
+        and ``fed`` (what the status reads: with its own ``confirm`` count,
+        held just below ``track_above`` until it is confirmed, so that only
+        that count accepts it). A candidate below ``track_above`` more than
+        ``patience`` updates in a row is dropped.
         """
         assert self.redetect_params is not None and self._frame_wh is not None
-        p, budget = self.params, self.redetect_params.budget
+        rp, p = self.redetect_params, self.params
         hi = self.status_params.track_above
+        own_count = not rp.legacy
         lost = [i for i, st in enumerate(self._status.statuses) if st == LOST]
         crop_s = net_s = 0.0
         for instance in sorted({int(self._instance[i]) for i in lost}):
             t0 = time.perf_counter()
             group = [i for i in lost if self._instance[i] == instance]
-            owners, centers, sides, scales = [], [], [], []
+            owners, centers, sides, scales, sizes = [], [], [], [], []
             for i in group:
-                search = self._lost_search.setdefault(i, _Search())
-                scale, side = tm.search_geometry(self._size[i:i + 1], p, instance)
+                search = self._lost_search.get(i)
+                if search is None:
+                    search = self._lost_search[i] = _Search(anchor=self._center[i].copy(),
+                                                            anchor_size=self._size[i].copy())
                 if search.center is not None:
-                    at = search.center[None, :]
+                    sz = search.size[None, :] * np.asarray(rp.confirm_scales)[:, None]
+                    sc, sd = tm.search_geometry(sz, p, instance)
+                    at = np.repeat(search.center[None, :], len(sz), axis=0)
                 else:
-                    tiles = rd.tile_centers(self._frame_wh, float(side[0]))
-                    take, search.cursor = rd.scan_order(len(tiles), budget, search.cursor)
-                    at = tiles[take]
+                    at, sd, sc, sz = self._scan_tiles(search, i, instance)
                 owners += [i] * len(at)
                 centers.append(at)
-                sides.append(np.repeat(side, len(at)))
-                scales.append(np.repeat(scale, len(at)))
+                sides.append(sd)
+                scales.append(sc)
+                sizes.append(sz)
             c_all, s_all, sc_all = np.concatenate(centers), np.concatenate(sides), np.concatenate(scales)
+            sz_all = np.concatenate(sizes)
             own = np.asarray(owners)
             crops = self._to_graph_order(crop_batch(frame, c_all, s_all, instance, self._pad))
             t1 = time.perf_counter()
             cls_, reg = self.backend.search_maps(self._features[own], crops)
             t2 = time.perf_counter()
             crop_s, net_s = crop_s + (t1 - t0), net_s + (t2 - t1)
+            self._crop_s.append((t2 - t0) / len(own))
             window, grid = self._window_and_grid(instance)
             for i in group:
                 j = np.flatnonzero(own == i)
@@ -430,24 +466,80 @@ class MultiTracker(_FromExport):
                 searched[i] = [(float(c[0] - sd / 2), float(c[1] - sd / 2), float(sd), float(sd))
                                for c, sd in zip(c_all[j], s_all[j], strict=True)]
                 if search.center is not None:  # follow the candidate with the reference's own step
-                    size = search.size[None, :]
-                    step = tm.track_step(cls_[j], reg[j], search.center[None, :], size, sc_all[j], window, grid,
+                    step = tm.track_step(cls_[j], reg[j], c_all[j], sz_all[j], sc_all[j], window, grid,
                                          instance, self._frame_wh, p)
-                    v = self._values(cls_[j], reg[j], size, sc_all[j], window, grid, step.peak_rc, step.score)[0]
-                    ok = bool(np.isfinite(v) and v >= hi and np.isfinite(step.center).all()
-                              and np.isfinite(step.size).all())
-                    if ok:
-                        search.center, search.size, values[i] = step.center[0], step.size[0], v
+                    v = self._values(cls_[j], reg[j], sz_all[j], sc_all[j], window, grid, step.peak_rc, step.score)
+                    ok = (np.isfinite(v) & np.isfinite(step.center).all(axis=1) & np.isfinite(step.size).all(axis=1))
+                    k = int(np.argmax(np.where(ok, v, -np.inf))) if ok.any() else -1
+                    good = k >= 0 and v[k] >= hi
+                    if good or (own_count and k >= 0 and search.misses < rp.patience):
+                        search.center, search.size, values[i] = step.center[k], step.size[k], float(v[k])
+                        search.highs, search.misses = (search.highs + 1, 0) if good else (search.highs,
+                                                                                          search.misses + 1)
                     else:
                         search.center = search.size = None
-                    continue
-                v = self._values(cls_[j], reg[j], np.repeat(self._size[i:i + 1], len(j), axis=0), sc_all[j], window,
-                                 grid, None, np.zeros(len(j)))
-                best = rd.best_candidate(v, rd.peak_center(cls_[j], reg[j], c_all[j], sc_all[j], grid, instance))
-                if best is not None and best.value >= hi:
-                    search.center, search.size = np.array(best.center), self._size[i].copy()
-                    values[i] = best.value
+                        search.highs = search.misses = 0
+                        continue
+                else:
+                    v = self._values(cls_[j], reg[j], sz_all[j], sc_all[j], window, grid, None, np.zeros(len(j)))
+                    best = rd.best_candidate(v, rd.peak_center(cls_[j], reg[j], c_all[j], sc_all[j], grid, instance))
+                    if best is None or best.value < hi:
+                        continue
+                    search.center, search.size = np.array(best.center), sz_all[j][best.index].copy()
+                    values[i], search.highs, search.misses = best.value, 1, 0
+                    far = (rp.far is not None and float(np.hypot(*(search.center - search.anchor)))
+                           > rp.far * float(tm.search_geometry(search.anchor_size[None, :], p, instance)[1][0]))
+                    search.needed = (rp.confirm or self.status_params.frames) + (rp.far_confirm if far else 0)
+                fed[i] = values[i]
+                if own_count:
+                    search.confirmed = search.highs >= search.needed
+                    if not search.confirmed:
+                        fed[i] = min(values[i], float(np.nextafter(hi, -np.inf)))
         return crop_s, net_s
+
+    def _scan_tiles(self, search: _Search, i: int, instance: int
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """This frame's scan crops for target ``i``: centres (N, 2), sides, scales and target sizes (N, 2).
+
+        0.3's raster scan at the current scale where ``scales`` is (1,) and
+        ``order`` raster; else the tiles of every scale, laid out once at the
+        loss (``search.anchor_size``), each scale in its own order, taken in
+        turn. N: ``budget``, or what fits in ``cost`` (:func:`.redetect.crops_in_time`).
+        """
+        rp, p = self.redetect_params, self.params
+        assert rp is not None and self._frame_wh is not None
+        if rp.scales == (1.0,) and rp.order == "raster":
+            scale, side = tm.search_geometry(self._size[i:i + 1], p, instance)
+            tiles = rd.tile_centers(self._frame_wh, float(side[0]))
+            n = rp.budget or rd.crops_in_time(rp.cost, float(np.median(self._frame_s)),
+                                              float(np.median(self._crop_s)) if self._crop_s else 0.0, len(tiles))
+            take, search.cursor = rd.scan_order(len(tiles), n, search.cursor)
+            return (tiles[take], np.repeat(side, len(take)), np.repeat(scale, len(take)),
+                    np.repeat(self._size[i:i + 1], len(take), axis=0))
+        if search.tiles is None:
+            search.tiles, search.cursors = [], []
+            for f in rp.scales:
+                size = search.anchor_size * f
+                scale, side = tm.search_geometry(size[None, :], p, instance)
+                tiles = rd.tile_centers(self._frame_wh, float(side[0]))
+                if rp.order == "prior":
+                    tiles = rd.prior_order(tiles, tuple(search.anchor), self._frame_wh)
+                search.tiles.append((tiles, int(side[0]), float(scale[0]), size))
+                search.cursors.append(0)
+        total = sum(len(t[0]) for t in search.tiles)
+        n = rp.budget or rd.crops_in_time(rp.cost, float(np.median(self._frame_s)),
+                                          float(np.median(self._crop_s)) if self._crop_s else 0.0, total)
+        at, sd, sc, sz = [], [], [], []
+        for _ in range(min(n, total)):
+            k = search.turn % len(search.tiles)
+            search.turn += 1
+            tiles, side, scale, size = search.tiles[k]
+            at.append(tiles[search.cursors[k] % len(tiles)])
+            search.cursors[k] += 1
+            sd.append(side)
+            sc.append(scale)
+            sz.append(size)
+        return np.asarray(at), np.asarray(sd, np.int64), np.asarray(sc), np.asarray(sz)
 
     def state(self) -> TargetState:
         """A copy of the targets' centres and sizes (after the last ``init``/``update``)."""

@@ -63,10 +63,34 @@ def run(tracker: Tracker, seq) -> dict:
             "secs": np.asarray(secs), "searching": np.asarray(searching)}
 
 
-def fps_check(onnx: Path, threads: int, budget: int, rounds: int = 3) -> None:
+def parse_config(spec: str) -> tuple[str, RedetectParams]:
+    """``NAME=KEY:VALUE,...`` (``budget:none``, ``scales:1/1.6`` for tuples) as a named :class:`RedetectParams`;
+    ``NAME=`` alone is the defaults, ``NAME=plain`` no re-detection (None)."""
+    name, _, body = spec.partition("=")
+    if body == "plain":
+        return name, None
+    kw: dict = {}
+    for item in filter(None, body.split(",")):
+        key, _, value = item.partition(":")
+        if key in ("scales", "confirm_scales"):
+            kw[key] = tuple(float(v) for v in value.split("/"))
+        elif key == "order":
+            kw[key] = value
+        elif value == "none":
+            kw[key] = None
+        elif key in ("cost", "far"):
+            kw[key] = float(value)
+        else:
+            kw[key] = int(value)
+    return name, RedetectParams(**kw)
+
+
+def fps_check(onnx: Path, threads: int, budget: int, rounds: int = 3,
+              configs: dict[str, RedetectParams] | None = None) -> None:
     """Update FPS on the bundled clip: without redetect, with it while tracking, with it while lost (thresholds
     no update reaches, so every update after the first three searches), frame by frame in turn so that the
-    machine's load falls on all three alike; medians of the update times."""
+    machine's load falls on all three alike; medians of the update times. ``configs``: more lost trackers, each
+    timed the same way, interleaved with the others; the ratio to the plain tracker's median is printed."""
     from ettrack.runtime.data import BUNDLED_CLIP
 
     frames = list(read_image_files(sorted((BUNDLED_CLIP / "img").glob("*.jpg"))))
@@ -76,6 +100,8 @@ def fps_check(onnx: Path, threads: int, budget: int, rounds: int = 3) -> None:
                 "redetect, tracking": Tracker.from_export(onnx, threads=threads, redetect=RedetectParams(budget)),
                 f"redetect budget {budget}, lost": Tracker.from_export(onnx, threads=threads, status=never,
                                                                       redetect=RedetectParams(budget))}
+    for name, red in (configs or {}).items():
+        trackers[f"{name}, lost"] = Tracker.from_export(onnx, threads=threads, status=never, redetect=red)
     secs: dict[str, list[float]] = {k: [] for k in trackers}
     for _ in range(rounds):
         for t in trackers.values():
@@ -89,15 +115,19 @@ def fps_check(onnx: Path, threads: int, budget: int, rounds: int = 3) -> None:
                     assert bool(r.searched) == k.endswith("lost"), (k, i)
     print(f"\nbundled clip, {rounds} x {len(frames) - 4} timed updates each, {threads} thread(s), "
           f"load {os.getloadavg()[0]:.1f}:")
+    base = np.median(secs["plain"])
     for k, v in secs.items():
-        print(f"  {k}: {1 / np.median(v):.1f} FPS (median update {1000 * np.median(v):.1f} ms)")
+        print(f"  {k}: {1 / np.median(v):.1f} FPS (median update {1000 * np.median(v):.1f} ms, "
+              f"{np.median(v) / base:.2f}x plain)")
 
 
 def paste_reentry(video: Path, boxes: Path, other: Path, out: Path, before: int = 80, away: int = 40,
-                  shift: int = 880) -> Path:
+                  shift: int = 880, back: int | None = None) -> Path:
     """The issue's real-frame re-entry clip, LaSOT layout: ``video``'s frames on a canvas ``shift`` px wider,
     at the left for ``before`` frames, then ``away`` frames of ``other`` (an image folder) where they were, the
-    target absent, then the rest of ``video`` ``shift`` px to the right. Grey elsewhere."""
+    target absent, then the rest of ``video`` ``back`` px to the right (default ``shift``; more puts the
+    target back at the canvas's right border, the video's right part cut off, the box clipped to the
+    canvas). Grey elsewhere."""
     import cv2
 
     cap = cv2.VideoCapture(str(video))
@@ -117,10 +147,12 @@ def paste_reentry(video: Path, boxes: Path, other: Path, out: Path, before: int 
             lines.append("0,0,0,0")
             gone.append(1)
         else:
-            dx = 0 if i < before else shift
-            canvas[:, dx:dx + w] = frames[k]
+            dx = 0 if i < before else (shift if back is None else back)
+            keep = min(w, w + shift - dx)
+            canvas[:, dx:dx + keep] = frames[k][:, :keep]
             x, y, bw, bh = gt[k]
-            lines.append(f"{x + dx:.2f},{y:.2f},{bw:.2f},{bh:.2f}")
+            x0, x1 = x + dx, min(x + dx + bw, w + shift)
+            lines.append(f"{x0:.2f},{y:.2f},{x1 - x0:.2f},{bh:.2f}")
             gone.append(0)
             k += 1
         cv2.imwrite(str(out / "img" / f"{i + 1:04d}.jpg"), canvas, [cv2.IMWRITE_JPEG_QUALITY, 95])
@@ -143,27 +175,39 @@ def main() -> None:
     ap.add_argument("--real", type=Path, nargs=2, metavar=("VOT_DIR", "OTHER_DIR"),
                     help="instead of generated clips: the real-frame re-entry clip built from VOT_DIR (a .avi and "
                          "groundtruth_rect.txt, ../shared/data/vot_bag) and OTHER_DIR's frames (otb_crossing)")
+    ap.add_argument("--border", action="store_true",
+                    help="with --real: the target comes back at the canvas's right border (the video placed "
+                         "1120 px right, its right part cut off) instead of 880 px from where it left")
     ap.add_argument("--status", action="append", default=[], metavar="QUANTITY,LOST_BELOW,TRACK_ABOVE,FRAMES",
                     help="status thresholds to compare (repeatable; default: the export's own)")
+    ap.add_argument("--config", action="append", default=[], metavar="NAME=KEY:VALUE,...",
+                    help="re-detection settings to compare instead of plain / --budget (repeatable; RedetectParams "
+                         "fields, e.g. 'v2=budget:none,scales:1/1.6,order:prior'; NAME=plain: no re-detection)")
     args = ap.parse_args()
     try:
         given = [StatusParams.parse(spec) for spec in args.status]
     except ValueError as e:
         ap.error(f"--status: {e}")
+    try:
+        named = dict(parse_config(c) for c in args.config)
+    except (ValueError, TypeError) as e:
+        ap.error(f"--config: {e}")
     if args.fps:
-        fps_check(args.onnx, args.threads, args.budget)
+        fps_check(args.onnx, args.threads, args.budget, configs={k: v for k, v in named.items() if v is not None})
         return
     if args.real:
         vot, other = args.real
-        paste_reentry(next(vot.glob("*.avi")), vot / "groundtruth_rect.txt", other, args.out / "bag_reentry")
+        paste_reentry(next(vot.glob("*.avi")), vot / "groundtruth_rect.txt", other,
+                      args.out / ("bag_border" if args.border else "bag_reentry"), back=1120 if args.border else None)
     else:
         write_reentry_clips(args.out, args.count, args.first_seed, frames=args.frames)
     seqs = list(load_dataset(args.out, "lasot"))
     rows, records = {}, {}
     statuses = [None, *given]
-    configs = [(f"{'plain' if red is None else f'redetect budget {args.budget}'}, status "
+    reds = list(named.items()) or [("plain", None), (f"redetect budget {args.budget}", RedetectParams(args.budget))]
+    configs = [(f"{rname}, status "
                 f"{'default' if st is None else f'{st.quantity} {st.lost_below}/{st.track_above}/{st.frames}'}", st, red)
-               for st in (statuses[1:] or statuses) for red in (None, RedetectParams(args.budget))]
+               for st in (statuses[1:] or statuses) for rname, red in reds]
     for name, st, red in configs:
         tracker = Tracker.from_export(args.onnx, threads=args.threads, redetect=red, status=st)
         res = [run(tracker, s) for s in seqs]

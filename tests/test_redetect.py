@@ -110,6 +110,45 @@ def test_peak_center_reads_the_box_at_the_largest_logit():
     assert c.tolist() == [[100.0 + (160 - 128) / 0.5, 50.0]]
 
 
+def test_prior_order_puts_where_the_target_left_and_the_borders_first():
+    """On a 7 x 5 grid, anchor at the middle tile: the middle tile and the border ring come before the tiles
+    between them (the frame's inner ring, far from both); a permutation, by non-decreasing priority."""
+    wh = (700, 500)
+    tiles = rd.tile_centers(wh, 200.0)  # 7 x 5 tiles, 100 px apart, centres 50 .. 650 / 50 .. 450
+    anchor = (350.0, 250.0)
+    out = rd.prior_order(tiles, anchor, wh)
+    assert sorted(map(tuple, out.tolist())) == sorted(map(tuple, tiles.tolist()))
+    pri = np.minimum(np.hypot(out[:, 0] - 350, out[:, 1] - 250),
+                     np.minimum.reduce([out[:, 0], 700 - out[:, 0], out[:, 1], 500 - out[:, 1]]))
+    assert (np.diff(pri) >= 0).all()
+    assert out[0].tolist() == [350.0, 250.0]  # distance 0: where it left
+    first = {tuple(t) for t in out[:1 + 20].tolist()}  # the anchor, then the 20 border tiles (distance 50)
+    ring = {tuple(t) for t in tiles.tolist() if min(t[0], 700 - t[0], t[1], 500 - t[1]) == 50}
+    assert len(ring) == 20 and ring <= first
+
+
+def test_crops_in_time_fits_the_cost():
+    """(cost - 1) tracked frames' time of scan crops: 4x with equal crop and frame times is 3 crops."""
+    assert rd.crops_in_time(4.0, 0.04, 0.04, 100) == 3
+    assert rd.crops_in_time(4.0, 0.04, 0.02, 100) == 6
+    assert rd.crops_in_time(4.0, 0.04, 0.02, 5) == 5  # a whole sweep at most
+    assert rd.crops_in_time(1.5, 0.04, 0.04, 100) == 1  # at least one: the scan must move on
+    assert rd.crops_in_time(4.0, 0.04, 0.0, 100) == 1  # no scan measured yet
+
+
+def test_redetect_params_fields():
+    assert RedetectParams().legacy and not RedetectParams(None).legacy
+    assert not RedetectParams(scales=(1.0, 1.6)).legacy and not RedetectParams(patience=1).legacy
+    assert RedetectParams(scales=[1, 2]).scales == (1.0, 2.0)  # JSON lists back as tuples
+    assert RedetectParams(**RedetectParams(None, scales=(1.0, 1.6), far=1.5).to_dict()) == \
+        RedetectParams(None, scales=(1.0, 1.6), far=1.5)
+    for kw, said in [({"cost": 1.0}, "cost"), ({"scales": ()}, "scales"), ({"confirm_scales": (0.0,)}, "confirm"),
+                     ({"order": "spiral"}, "order"), ({"confirm": 0}, "confirm"), ({"patience": -1}, "patience"),
+                     ({"far": 0.0}, "far"), ({"far_confirm": 1.5}, "far_confirm"), ({"budget": 0}, "budget")]:
+        with pytest.raises(ValueError, match=said):
+            RedetectParams(**kw)
+
+
 # ----------------------------------------------------------------------------- parameters
 
 
@@ -212,6 +251,54 @@ def test_redetect_leaves_the_boxes_alone_until_it_reacquires(demo_export, bundle
             assert all(x.confidence >= strict.track_above for x in red[i - strict.frames + 1: i + 1])
     rec = redetect_record(red[0:1])
     assert rec == {"reacquired": [red[0].reacquired], "searched": [[list(b) for b in red[0].searched]]}
+
+
+#: The 2026-12-18 search (docs/redetect.md, issue 25): tiles at two scales nearest first to where the target left
+#: and the borders, a candidate confirmed at three scales over 3 updates, surviving 2 low ones. Budget 2 here
+#: (crops, not time) so that the test is deterministic.
+SEARCH = RedetectParams(2, scales=(1.0, 1.6), order="prior", confirm_scales=(0.8, 1.0, 1.25), confirm=3, patience=2)
+
+
+def test_multiscale_search_leaves_the_boxes_alone_and_confirms_over_updates(demo_export, bundled_clip):
+    """Bit-identical to the tracker without redetect while tracked; made lost, each search frame takes
+    ``budget`` tiles (two sides, alternating) or one crop per confirm scale on a candidate, an unconfirmed
+    candidate stays ``lost`` (the status reads it held below track_above), and a re-acquisition comes only
+    after ``confirm`` candidate updates at or above track_above."""
+    frames, box = _frames(bundled_clip), _box(bundled_clip)
+    plain = _track(Tracker.from_export(demo_export), frames, box)
+    again = _track(Tracker.from_export(demo_export, redetect=SEARCH), frames, box)
+    assert [(r.box, r.score, r.status, r.confidence) for r in plain] == \
+        [(r.box, r.score, r.status, r.confidence) for r in again]
+
+    strict = StatusParams(0.99995, 0.99998, 2, "score")
+    base = _track(Tracker.from_export(demo_export, status=strict), frames, box)
+    red = _track(Tracker.from_export(demo_export, status=strict, redetect=SEARCH), frames, box)
+    first = next((i for i, r in enumerate(red) if r.reacquired), len(red))
+    assert [r.box for r in base[:first]] == [r.box for r in red[:first]]
+    statuses = [TRACKING] + [r.status for r in red]
+    highs = 0
+    for i, r in enumerate(red):
+        assert bool(r.searched) == (statuses[i] == LOST)
+        on_candidate = len(r.searched) == 3 and len({b[2] for b in r.searched}) == 3 and \
+            len({(round(b[0] + b[2] / 2, 6), round(b[1] + b[3] / 2, 6)) for b in r.searched}) == 1
+        if r.searched and not on_candidate:
+            assert len(r.searched) == 2 and len({b[2] for b in r.searched}) == 2  # one tile of each side
+            highs = int(r.confidence >= strict.track_above)  # a candidate found here counts its first high
+        if on_candidate:
+            highs += r.confidence >= strict.track_above
+            assert r.status == (TRACKING if r.reacquired else LOST)
+        if r.reacquired:
+            assert on_candidate and highs >= SEARCH.confirm and statuses[i] == LOST
+
+
+def test_time_budget_searches_at_least_one_tile(demo_export, bundled_clip):
+    """``budget=None``: the crops per lost frame follow the measured times, between 1 and a whole sweep."""
+    frames, box = _frames(bundled_clip)[:10], _box(bundled_clip)
+    strict = StatusParams(1.0, 1.0, 1, "score")  # lost from the first update, no candidate (a sigmoid < 1)
+    red = _track(Tracker.from_export(demo_export, status=strict, redetect=RedetectParams(None, cost=4.0)),
+                 frames, box)
+    h, w = frames[0].shape[:2]
+    assert all(1 <= len(r.searched) <= len(rd.tile_centers((w, h), r.searched[0][2])) for r in red[1:])
 
 
 def test_multitracker_searches_for_each_lost_target(demo_export, bundled_clip):
