@@ -223,4 +223,7 @@ class RedetectParams:
                 and self.far_confirm == 0)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """The budget, and every other field that is not its default: 0.3's records (``{"budget": N}``) stay as
+        they were, and ``RedetectParams(**d)`` reads either back."""
+        d = asdict(self)
+        return {f.name: d[f.name] for f in fields(self) if f.name == "budget" or d[f.name] != f.default}
