@@ -24,6 +24,7 @@ from pathlib import Path
 import click
 import cv2
 import numpy as np
+from click.core import ParameterSource
 from tqdm import tqdm
 
 from ettrack.common.errors import EttrackError, InputError
@@ -37,6 +38,7 @@ from .cli_options import (
     progress_option,
     redetect_options,
     redetect_params,
+    redetect_search_option,
     status_options,
     status_over,
     verify_option,
@@ -250,11 +252,12 @@ def _silence_opencv() -> None:
               help="Wait before the first reconnect attempt, doubled for each further one (at most 8 s).")
 @status_options
 @redetect_options
+@redetect_search_option
 def main(onnx_dir: Path, input_spec: str, bboxes: tuple[str, ...], init_file: Path | None,
          output: Path | None, json_path: Path | None, output_video: Path | None, mkdirs: bool,
          realtime: bool | None, open_timeout: float, read_timeout: float, reconnects: int, reconnect_delay: float,
          lost_below: float, track_above: float, status_frames: int, status_quantity: str,
-         redetect: bool, redetect_budget: int, threads: int | None, backend: str, precision: str, no_verify: bool, max_frames: int | None,
+         redetect: bool, redetect_budget: int, redetect_search: str, threads: int | None, backend: str, precision: str, no_verify: bool, max_frames: int | None,
          no_progress: bool) -> None:
     """Track the object(s) in INPUT: a video file, an image folder (or an OTB sequence folder), a camera index or a
     stream URL (rtsp://, http://, https://, udp://).
@@ -276,7 +279,9 @@ def main(onnx_dir: Path, input_spec: str, bboxes: tuple[str, ...], init_file: Pa
         graphs = load_backend(onnx_dir, backend, precision, threads=threads, verify=not no_verify, notify=say)
         # the export's recorded thresholds (docs/redetect.md), with the status options given in their place
         status = status_over(export_status(graphs), lost_below, track_above, status_frames, status_quantity)
-        tracker = MultiTracker(graphs, status=status, redetect=redetect_params(redetect, redetect_budget))
+        given = click.get_current_context().get_parameter_source("redetect_budget") != ParameterSource.DEFAULT
+        tracker = MultiTracker(graphs, status=status,
+                               redetect=redetect_params(redetect, redetect_budget, redetect_search, given))
         weights_note_once(getattr(graphs, "manifest", None), say)
         if not any(outputs.values()):
             say("note: no --output, --json or --output-video: the boxes are not written, only the summary line")

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -22,13 +23,14 @@ from ettrack.common.errors import InputError
 from ettrack.common.params import STATUS_QUANTITIES, RedetectParams, StatusParams
 from ettrack.common.util import ettrack_version, write_atomic
 
+from .redetect import SEARCHES
 from .results import prepare_output_folder
 from .session import BACKENDS, PRECISIONS
 
 F = TypeVar("F", bound=Callable[..., Any])
 
 __all__ = ["STATUS_OPTION_NAMES", "backend_options", "check_output_folders", "mkdirs_option", "progress_option",
-           "redetect_options", "redetect_params", "status_options", "status_options_given", "status_over",
+           "redetect_options", "redetect_params", "redetect_search_option", "status_options", "status_options_given", "status_over",
            "status_params", "verify_option", "version_option", "weights_note_once"]
 
 
@@ -139,9 +141,28 @@ def redetect_options(f: F) -> F:
     ])
 
 
-def redetect_params(redetect: bool, redetect_budget: int) -> RedetectParams | None:
-    """The :class:`RedetectParams` of :func:`redetect_options`' values, ``None`` without ``--redetect``."""
-    return RedetectParams(redetect_budget) if redetect else None
+def redetect_params(redetect: bool, redetect_budget: int, search: str = "0.3",
+                    budget_given: bool = True) -> RedetectParams | None:
+    """The :class:`RedetectParams` of :func:`redetect_options`' values, ``None`` without ``--redetect``.
+
+    ``search`` names one of :data:`~.redetect.SEARCHES`; its own budget (a
+    time budget for ``multiscale``) holds unless ``--redetect-budget`` was
+    given (``budget_given``), which sets the crops per frame.
+    """
+    if not redetect:
+        return None
+    base = SEARCHES[search]
+    return replace(base, budget=redetect_budget) if budget_given or base.budget is not None else base
+
+
+def redetect_search_option(f: F) -> F:
+    """``--redetect-search`` (argument ``redetect_search``): which search :data:`~.redetect.SEARCHES` names."""
+    return click.option("--redetect-search", type=click.Choice(list(SEARCHES)), default="0.3",
+                        show_default=True,
+                        help="With --redetect: 0.3's search, or multiscale (a lost frame at most 4x a tracked one's "
+                             "time unless --redetect-budget is given; tiles at two scales, nearest first to where "
+                             "the target left and the borders; a candidate confirmed at three scales over 3 "
+                             "updates; docs/redetect.md).")(f)
 
 
 def progress_option(f: F) -> F:

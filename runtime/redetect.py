@@ -23,12 +23,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ettrack.common.params import STATUS_QUANTITIES, TrackerParams
+from ettrack.common.params import STATUS_QUANTITIES, RedetectParams, TrackerParams
 
 from . import track_math as tm
 
 __all__ = ["MEASURES", "SIDELOBE_RADIUS", "peak_measures", "measure", "penalised_map", "tile_centers",
-           "scan_order", "prior_order", "crops_in_time", "Candidate", "best_candidate", "peak_center"]
+           "scan_order", "prior_order", "crops_in_time", "Candidate", "best_candidate", "peak_center", "SEARCHES"]
 
 #: Cells either side of the peak left out of the sidelobe (a 5x5 block on the 16x16 map: the peak of a target
 #: spans the 1 to 4 cells within L1 distance 16 search px, docs/training.md, plus one cell of blur each side).
@@ -39,6 +39,17 @@ SIDELOBE_RADIUS = 2
 #: the map's mean logit; ``psr``: the peak-to-sidelobe ratio of the logit map; ``p_*``: the same on the map the
 #: tracker picks its cell from, after the cosine window and the size penalty (``pscore``).
 MEASURES: tuple[str, ...] = STATUS_QUANTITIES
+
+
+#: The searches ``ettrack-track --redetect-search`` names (docs/redetect.md has the figures of each): ``0.3``, the
+#: default (one raster tile a frame at the last scale, a candidate dropped on one low update); ``multiscale``, issue
+#: 25's (a lost frame at most 4x a tracked one's time, tiles at two scales where targets return first, a candidate
+#: confirmed at three scales over 3 updates, surviving 2 low ones).
+SEARCHES: dict[str, RedetectParams] = {
+    "0.3": RedetectParams(),
+    "multiscale": RedetectParams(None, cost=4.0, scales=(1.0, 1.6), order="prior", confirm_scales=(0.8, 1.0, 1.25),
+                                 confirm=3, patience=2),
+}
 
 
 def _psr(maps: np.ndarray, radius: int = SIDELOBE_RADIUS) -> np.ndarray:

@@ -81,6 +81,39 @@ def test_redetect_records_when_lost(demo_export: Path, bundled_clip: Path, tmp_p
     assert searched_frames > 0
 
 
+def test_redetect_search_options_resolve() -> None:
+    """``--redetect-search multiscale`` keeps its time budget unless ``--redetect-budget`` is given; 0.3's search
+    always has a crop budget; without ``--redetect`` none."""
+    from ettrack.runtime.cli_options import redetect_params
+    from ettrack.runtime.redetect import SEARCHES
+
+    assert redetect_params(False, 1, "multiscale", False) is None
+    assert redetect_params(True, 1, "multiscale", False) == SEARCHES["multiscale"] and SEARCHES["multiscale"].budget is None
+    assert redetect_params(True, 5, "multiscale", True).budget == 5
+    assert redetect_params(True, 1, "0.3", False) == SEARCHES["0.3"] == redetect_params(True, 1)
+    assert redetect_params(True, 3, "0.3", True).legacy and not SEARCHES["multiscale"].legacy
+
+
+def test_multiscale_search_on_the_command_line(demo_export: Path, bundled_clip: Path, tmp_path: Path) -> None:
+    """``--redetect --redetect-search multiscale --redetect-budget 2``, made lost: a search only after a lost
+    frame, 2 tiles of two sides or 3 crops on a candidate (its confirm scales) each time."""
+    out = tmp_path / "ms.jsonl"
+    r = track(["--onnx", demo_export, bundled_clip, "--json", out, "--redetect", "--redetect-search", "multiscale",
+               "--redetect-budget", "2", *FORCE_LOST, "--max-frames", "20"])
+    assert r.exit_code == 0, r.output
+    recs = records(out)
+    searched = 0
+    for prev, rec in zip(recs[1:-1], recs[2:], strict=True):
+        boxes = rec["searched"][0]
+        if boxes:
+            searched += 1
+            assert prev["statuses"][0] == "lost"
+            assert (len(boxes), len({b[2] for b in boxes})) in ((2, 2), (3, 3))
+    assert searched > 0
+    bad = track(["--onnx", demo_export, bundled_clip, "--redetect", "--redetect-search", "spiral"])
+    assert bad.exit_code == 2 and "spiral" in bad.output
+
+
 @pytest.mark.parametrize("args, words", [
     (["--lost-below", "2", "--track-above", "3"], "need 0 <= lost_below <= track_above <= 1"),
     (["--lost-below", "0.9", "--track-above", "0.5"], "need 0 <= lost_below <= track_above <= 1"),
