@@ -12,10 +12,13 @@ setup: $(STAMP)
 
 # torch is pinned through constraints.txt (its CPU build, torch==2.13.0+cpu), not in pyproject.toml.
 # Every extra, for the tests: the suite generates clips with the training generator (its skimage photographs
-# included), runs ettrack-vot, the Ray runner, the OpenVINO backend and NNCF (the OpenVINO-native int8 model).
+# included), runs ettrack-vot, the Ray runner, the OpenVINO backend and NNCF (the OpenVINO-native int8 model). Then
+# the VOT toolkit's numba code is compiled into the environment once, as pip compiles bytecode (~50 s of CPU that
+# the first long-term oracle test would otherwise pay inside make test's budget: scripts/warm_vot_numba.py).
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet -c constraints.txt -e '.[export,dev,plot,vot,openvino,nncf,ray,train]'
+	$(PY) scripts/warm_vot_numba.py
 	touch $(STAMP)
 
 # What the demo needs and no more: the runtime and the export extra (torch's CPU build, onnx). A venv that
