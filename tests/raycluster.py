@@ -113,7 +113,7 @@ class Namespace:
                 os.kill(self.init_pid, signal.SIGKILL)
                 self.proc.wait(timeout=15)
         self.proc = None
-        still = [p for p in left if Path(f"/proc/{p}").exists() and _alive(p)]
+        still = [p for p in left if Path(f"/proc/{p}").exists() and process_alive(p)]
         if still:
             raise RuntimeError(f"processes of the test namespace still running: {still}")
 
@@ -245,7 +245,8 @@ class RayCluster(Namespace):
             self.close()
 
 
-def _alive(pid: int) -> bool:
+def process_alive(pid: int) -> bool:
+    """The process exists and is not a zombie waiting to be reaped (also tests/aarch64's emulator checks)."""
     try:
         state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
     except (OSError, IndexError):

@@ -20,6 +20,7 @@ if os.environ.get("ETTRACK_AARCH64") != "1":
     pytest.skip("the aarch64 check runs with ETTRACK_AARCH64=1 (bash scripts/aarch64/test.sh)",
                 allow_module_level=True)
 
+from ..raycluster import process_alive
 from .emulator import QEMU_VAR, REPO, EmulatorError, emulator
 
 #: The smoke run's deadline in these tests, and the most the error may take beyond it: killing and reaping the
@@ -32,15 +33,6 @@ def _script(path: Path, body: str) -> Path:
     path.write_text("#!/bin/sh\n" + body + "\n")
     path.chmod(0o755)
     return path
-
-
-def _alive(pid: int) -> bool:
-    """The process exists and is not a zombie waiting to be reaped."""
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except (FileNotFoundError, IndexError):
-        return False
-    return state != "Z"
 
 
 def test_missing_emulator(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
@@ -72,9 +64,9 @@ def test_hanging_emulator_is_killed(monkeypatch: pytest.MonkeyPatch, tmp_path: P
     assert "\n" not in str(err.value)
     child = int(pidfile.read_text())
     deadline = time.monotonic() + KILL_SLACK_S
-    while _alive(child) and time.monotonic() < deadline:
+    while process_alive(child) and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert not _alive(child), f"the hung emulator's child {child} was left running"
+    assert not process_alive(child), f"the hung emulator's child {child} was left running"
 
 
 def test_crashing_emulator(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
