@@ -106,9 +106,14 @@ def _arm_cores(blocks: list[dict[str, str]]) -> str | None:
     return " + ".join(f"{n}x {name}" for name, n in parts.items())
 
 
+def _runs_on_aarch64() -> bool:
+    """This process runs aarch64 code (natively or emulated), whatever the cpuinfo text says."""
+    return platform.machine().lower() in ("aarch64", "arm64")
+
+
 def _hwcap_features() -> frozenset[str] | None:
     """The ARM features this process may use, from the aux vector (aarch64 Linux only; None elsewhere)."""
-    if platform.machine().lower() not in ("aarch64", "arm64") or platform.system() != "Linux":
+    if not _runs_on_aarch64() or platform.system() != "Linux":
         return None
     try:
         getauxval = ctypes.CDLL(None).getauxval
@@ -145,7 +150,7 @@ def _is_arm() -> bool:
     blocks = _fields() or [{}]
     if "Features" in blocks[0]:
         return True
-    return os.environ.get(CPUINFO_VAR) is None and platform.machine().lower() in ("aarch64", "arm64")
+    return os.environ.get(CPUINFO_VAR) is None and _runs_on_aarch64()
 
 
 def cpu_model() -> str:
@@ -156,7 +161,7 @@ def cpu_model() -> str:
     board = next((b[k] for b in blocks for k in ("Model", "Hardware") if b.get(k)), None)
     if first.get("model name") and "Features" not in first:
         name = first["model name"]
-        if platform.machine().lower() in ("aarch64", "arm64") and "flags" in first:
+        if _runs_on_aarch64() and "flags" in first:
             return f"aarch64 emulated on {name}"  # an emulator passing the host's cpuinfo through
         return name
     cores = _arm_cores(blocks)
